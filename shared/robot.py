@@ -1,0 +1,91 @@
+"""Physical description of the mobile manipulator, shared by the simulator and the controllers.
+
+Frames (all right-handed, metres, radians):
+
+* world: x right, y up (on the floor plan), z up from the floor.
+* platform: origin on the floor between the two wheels, x forward, z up.
+  Pose (x, y, theta) is the platform frame in the world.
+* laser: the LMS291 scan plane, mounted at ``LASER_MOUNT`` in the platform frame,
+  beams counted right to left (angle_min = -pi/2 for 180 degrees).
+* arm base: the LWR 4 base flange, at ``ARM_MOUNT`` in the platform frame.
+* tool: the gripper's tool centre point (between the fingertips), ``TOOL_OFFSET``
+  along the flange z axis. The tool z axis is the approach direction.
+* camera: the wrist camera, ``CAMERA_IN_TOOL`` in the tool frame; optical axis
+  (camera z) along the tool z axis, image u along camera x, v along camera y.
+
+The numbers are chosen to be close to the real robot (RMP200 data sheet,
+KUKA LWR 4 DH table in PROTOCOLS.md, Schunk PG70 gripper); see docs/parameters.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# --- Segway RMP200 -----------------------------------------------------------
+WHEEL_DIAMETER = 0.48  # m, d_wheel of Eq. 9-12 (19" tyre)
+WHEELBASE = 0.54  # m, d_wheelbase of Eq. 12 (track width)
+FOOTPRINT_RADIUS = 0.40  # m, circle around the platform origin used for clearance
+V_MAX = 1.0  # m/s, the controller's speed limit (the RMP itself allows 3.5 m/s)
+A_MAX = 0.8  # m/s^2, linear acceleration limit enforced by platform control and the sim
+YAW_RATE_MAX = 1.5  # rad/s
+YAW_ACC_MAX = 3.0  # rad/s^2
+COMMAND_TIMEOUT = 0.4  # s, the RMP holds a command this long, then treats it as zero
+
+# --- SICK LMS291 -------------------------------------------------------------
+LASER_MOUNT = (0.25, 0.0, 0.30)  # x, y, z in the platform frame, facing forward
+LASER_RANGE_MAX = 8.0  # m, the 8 m / cm mode
+LASER_RESOLUTION = 0.01  # m, centimetre mode
+
+# --- KUKA LWR 4 on the platform ----------------------------------------------
+ARM_MOUNT = (0.05, 0.0, 0.62)  # x, y, z of the arm base in the platform frame (base z up)
+TOOL_OFFSET = 0.16  # m, flange to the tool centre point (PG70 with fingers)
+ARM_HOME = (0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0)  # rad, DESIGN §5 default home
+# Joint accelerations are not given by KUKA for FRI; this is a conservative choice.
+JOINT_ACCEL_LIMITS = tuple([math.radians(300.0)] * 7)  # rad/s^2
+
+# --- Gripper (Schunk PG70) ---------------------------------------------------
+GRIPPER_MAX_OPENING = 0.068  # m, stroke of the PG70 fingers
+GRIPPER_SPEED = 0.08  # m/s, opening or closing speed
+GRIPPER_TOLERANCE = 0.015  # m, how far off the finger axis an object may be and still be held
+
+# --- Wrist camera ------------------------------------------------------------
+CAMERA_WIDTH = 320
+CAMERA_HEIGHT = 240
+CAMERA_FOCAL_PX = 280.0  # focal length in pixels (about 60 degrees horizontal field of view)
+CAMERA_IN_TOOL = (0.0, 0.0, -0.12)  # camera centre in the tool frame, behind the fingers
+
+
+def camera_matrix() -> np.ndarray:
+    """Pinhole intrinsics K (3x3) of the wrist camera."""
+    return np.array(
+        [
+            [CAMERA_FOCAL_PX, 0.0, CAMERA_WIDTH / 2.0],
+            [0.0, CAMERA_FOCAL_PX, CAMERA_HEIGHT / 2.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def platform_to_world(x: float, y: float, theta: float) -> np.ndarray:
+    """Homogeneous transform (4x4) of the platform frame in the world."""
+    c, s = math.cos(theta), math.sin(theta)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[0, 3], T[1, 3] = x, y
+    return T
+
+
+def arm_base_in_platform() -> np.ndarray:
+    """Homogeneous transform (4x4) of the arm base in the platform frame."""
+    T = np.eye(4)
+    T[:3, 3] = ARM_MOUNT
+    return T
+
+
+def camera_in_tool() -> np.ndarray:
+    """Homogeneous transform (4x4) of the camera in the tool frame."""
+    T = np.eye(4)
+    T[:3, 3] = CAMERA_IN_TOOL
+    return T
