@@ -1,0 +1,110 @@
+"""Forward kinematics and geometric Jacobian of the KUKA LWR 4 with the gripper tool.
+
+Standard Denavit-Hartenberg, all a_i = 0 (PROTOCOLS.md, "KUKA LWR 4 kinematics"):
+frame i is frame i-1 rotated by q_i about z, moved d_i along z, then rotated
+alpha_i about the new x. Frame 7 is the flange; the tool centre point is
+``shared.robot.TOOL_OFFSET`` further along the flange z axis.
+
+All results are in the arm-base frame. Pure math: arrays in, arrays out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shared import robot
+
+N_JOINTS = 7
+
+DH_D = np.array([0.3105, 0.0, 0.4, 0.0, 0.39, 0.0, 0.078])  # m
+DH_ALPHA = np.array([math.pi / 2, -math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, 0.0])
+
+JOINT_LIMITS = np.radians([170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 170.0])  # rad, symmetric +-
+VELOCITY_LIMITS = np.radians([110.0, 110.0, 128.0, 128.0, 204.0, 184.0, 184.0])  # rad/s
+ACCEL_LIMITS = np.asarray(robot.JOINT_ACCEL_LIMITS, dtype=float)  # rad/s^2
+
+_COS_ALPHA = np.cos(DH_ALPHA)
+_SIN_ALPHA = np.sin(DH_ALPHA)
+# Exact zeros instead of 6e-17 so q = 0 poses are clean.
+_COS_ALPHA[np.abs(_COS_ALPHA) < 1e-12] = 0.0
+
+
+def _check_q(q) -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.shape != (N_JOINTS,):
+        raise ValueError(f"joint vector must have shape (7,), got {q.shape}")
+    return q
+
+
+def joint_frames(q) -> np.ndarray:
+    """Frames of the arm (9, 4, 4) in the arm-base frame.
+
+    Index 0 is the arm base (identity), 1..7 the DH frames after each joint
+    (7 = flange), 8 the tool centre point.
+    """
+    q = _check_q(q)
+    frames = np.empty((N_JOINTS + 2, 4, 4))
+    frames[0] = np.eye(4)
+    cq, sq = np.cos(q), np.sin(q)
+    T = np.eye(4)
+    for i in range(N_JOINTS):
+        ca, sa, d = _COS_ALPHA[i], _SIN_ALPHA[i], DH_D[i]
+        # Rz(q) Tz(d) Rx(alpha), a = 0.
+        A = np.array(
+            [
+                [cq[i], -sq[i] * ca, sq[i] * sa, 0.0],
+                [sq[i], cq[i] * ca, -cq[i] * sa, 0.0],
+                [0.0, sa, ca, d],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+        T = T @ A
+        frames[i + 1] = T
+    tool = T.copy()
+    tool[:3, 3] = T[:3, 3] + robot.TOOL_OFFSET * T[:3, 2]
+    frames[N_JOINTS + 1] = tool
+    return frames
+
+
+def tool_pose(q) -> np.ndarray:
+    """Tool centre point pose (4, 4) in the arm-base frame."""
+    return joint_frames(q)[N_JOINTS + 1]
+
+
+def _jacobian_from_frames(frames: np.ndarray, point: np.ndarray, n_joints: int = N_JOINTS) -> np.ndarray:
+    """Geometric Jacobian (6, 7) of ``point`` for the joint axes in ``frames``.
+
+    Joint i turns about the z axis of frame i-1. Joints beyond ``n_joints``
+    do not move the point (columns are zero), which serves links before the tool.
+    """
+    J = np.zeros((6, N_JOINTS))
+    z = frames[:n_joints, :3, 2]  # (n, 3) joint axes
+    o = frames[:n_joints, :3, 3]  # (n, 3) joint origins
+    J[:3, :n_joints] = np.cross(z, point - o).T
+    J[3:, :n_joints] = z.T
+    return J
+
+
+def jacobian(q) -> np.ndarray:
+    """Geometric Jacobian (6, 7) of the tool point, rows [v; omega], in the arm-base frame."""
+    frames = joint_frames(q)
+    return _jacobian_from_frames(frames, frames[N_JOINTS + 1, :3, 3])
+
+
+def tool_pose_and_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
+    """Tool pose (4, 4) and its Jacobian (6, 7), from one forward-kinematics pass."""
+    frames = joint_frames(q)
+    T = frames[N_JOINTS + 1]
+    return T, _jacobian_from_frames(frames, T[:3, 3])
+
+
+def point_jacobian(frames: np.ndarray, link: int, point) -> np.ndarray:
+    """Linear-velocity Jacobian (3, 7) of a point rigidly attached to frame ``link``.
+
+    ``frames`` is the output of :func:`joint_frames`; ``point`` is in the arm-base
+    frame. Only joints 1..link move a point on frame ``link`` (link 8 = tool).
+    """
+    n = min(int(link), N_JOINTS)
+    return _jacobian_from_frames(frames, np.asarray(point, dtype=float), n)[:3]
