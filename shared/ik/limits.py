@@ -1,0 +1,70 @@
+"""Per-joint velocity box of the IK (PROTOCOLS.md, "The IK of the paper's ref. [23]").
+
+The box for the next control period h is the intersection of what the
+acceleration limit can reach from the current velocity, the velocity limit,
+and the position bound: the fastest velocity from which the joint can still
+brake to a stop before its position limit.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class VelocityBox(NamedTuple):
+    """Joint velocity bounds [rad/s], each (7,); ``lower <= upper`` holds elementwise."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+def braking_velocity_bound(distance: np.ndarray, accel: np.ndarray, h: float) -> np.ndarray:
+    """Fastest velocity toward a limit ``distance`` away that can still stop in time [rad/s].
+
+    Discrete grid of period h: the joint moves h·v this step, then slows by
+    a·h per step. Stopping after j further steps covers
+    ``h(j+1)v − a h² j(j+1)/2``, so ``v_j = distance/(h(j+1)) + a h j/2``. The
+    true braking distance is the largest of these, so the bound is the least
+    v_j, whose real minimiser is ``j* = sqrt(2 distance/(a h²)) − 1``; the two
+    grid points around it are "this step and the next". A negative distance
+    (already past the limit) gives ``distance/h``: back to the limit in one step.
+    """
+    distance = np.asarray(distance, dtype=float)
+    accel = np.asarray(accel, dtype=float)
+    j_star = np.sqrt(np.maximum(2.0 * distance / (accel * h * h), 0.0)) - 1.0
+    j0 = np.maximum(np.floor(j_star), 0.0)
+    j1 = j0 + 1.0
+    v0 = distance / (h * (j0 + 1.0)) + accel * h * j0 / 2.0
+    v1 = distance / (h * (j1 + 1.0)) + accel * h * j1 / 2.0
+    return np.where(distance > 0.0, np.minimum(v0, v1), distance / h)
+
+
+def velocity_box(
+    q: np.ndarray,
+    qd: np.ndarray,
+    h: float,
+    joint_limits: np.ndarray,
+    velocity_limits: np.ndarray,
+    accel_limits: np.ndarray,
+) -> VelocityBox:
+    """Velocity box for the next period (7,) each: acceleration reach ∩ velocity limit ∩ position bound.
+
+    Args:
+        q: joint positions [rad] (7,).
+        qd: current (last commanded) joint velocities [rad/s] (7,).
+        h: control period [s].
+        joint_limits: symmetric position limits [rad] (7,).
+        velocity_limits: [rad/s] (7,).
+        accel_limits: [rad/s²] (7,).
+
+    Where the bounds cross (upper < lower, e.g. too fast to brake within the
+    acceleration limit) lower is set to upper: the position limit wins.
+    """
+    up_pos = braking_velocity_bound(joint_limits - q, accel_limits, h)
+    low_pos = -braking_velocity_bound(q + joint_limits, accel_limits, h)
+    lower = np.maximum(np.maximum(qd - h * accel_limits, -velocity_limits), low_pos)
+    upper = np.minimum(np.minimum(qd + h * accel_limits, velocity_limits), up_pos)
+    lower = np.minimum(lower, upper)
+    return VelocityBox(lower, upper)

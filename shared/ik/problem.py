@@ -1,0 +1,94 @@
+"""Building the IK quadratic program (separate from solving it, so tests can inspect it)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from shared.ik.exceptions import IKInputError
+from shared.ik.limits import velocity_box
+from shared.ik.params import IKParams
+
+
+class IKProblem(NamedTuple):
+    """Box QP: minimise ½ q̇ᵀ H q̇ + cᵀ q̇ subject to lower ≤ q̇ ≤ upper.
+
+    Attributes:
+        H: Hessian (7, 7), symmetric positive definite.
+        c: linear term (7,).
+        lower: lower velocity bounds [rad/s] (7,).
+        upper: upper velocity bounds [rad/s] (7,), upper ≥ lower.
+    """
+
+    H: np.ndarray
+    c: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+def _as_finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise IKInputError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise IKInputError(f"{name} must be finite, got {arr!r}")
+    return arr
+
+
+def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams) -> IKProblem:
+    """QP of the paper's ref. [23] IK (PROTOCOLS.md): min ‖W(J q̇ − ẋ)‖² + damping + posture, in a box.
+
+    Objective, expanded to ½ q̇ᵀ H q̇ + cᵀ q̇ (constant dropped):
+    ``‖W(J q̇ − ẋ)‖² + d‖q̇‖² + p‖N(q̇ − k_p(q_posture − q))‖²`` halved, so
+    ``H = JᵀW²J + d I + p N`` and ``c = −JᵀW²ẋ − p N k_p (q_posture − q)``.
+    N (symmetric, N² = N) projects onto the null space of J, so the posture
+    term moves the elbow but neither damps nor pulls the tool: without active
+    bounds J q̇ is the same as with p = 0.
+
+    Args:
+        q: joint positions [rad] (7,).
+        qd_prev: joint velocities of the last command [rad/s] (7,).
+        J: tool Jacobian (6, 7), rows [v; ω], same frame as ``xdot``.
+        xdot: desired tool velocity screw [m/s, rad/s] (6,).
+        h: control period [s], > 0.
+        params: :class:`IKParams`.
+
+    Raises:
+        IKInputError: a shape is wrong, a value not finite, or h ≤ 0.
+    """
+    q = _as_finite("q", q, (7,))
+    qd_prev = _as_finite("qd_prev", qd_prev, (7,))
+    J = _as_finite("J", J, (6, 7))
+    xdot = _as_finite("xdot", xdot, (6,))
+    if not (np.isfinite(h) and h > 0.0):
+        raise IKInputError(f"h must be finite and > 0, got {h}")
+
+    w2 = np.square(params.task_weights)
+    JtW = J.T * w2
+    H = JtW @ J
+    H[np.diag_indices(7)] += params.damping
+    c = -(JtW @ xdot)
+    if params.posture_weight > 0.0:
+        posture = np.zeros(7) if params.posture is None else params.posture
+        N = nullspace_projector(J)
+        H += params.posture_weight * N
+        c -= params.posture_weight * N @ (params.posture_gain * (posture - q))
+    box = velocity_box(q, qd_prev, h, params.joint_limits, params.velocity_limits, params.accel_limits)
+    return IKProblem(H, c, box.lower, box.upper)
+
+
+def nullspace_projector(J: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Projector (7, 7) onto the null space of J: I − Jᵀ(JJᵀ + εI)⁻¹J.
+
+    The small ε keeps it defined at singular configurations, where it slightly
+    under-projects instead of blowing up.
+    """
+    JJt = J @ J.T
+    JJt[np.diag_indices(J.shape[0])] += eps
+    return np.eye(J.shape[1]) - J.T @ np.linalg.solve(JJt, J)
+
+
+def objective(problem: IKProblem, qd: np.ndarray) -> float:
+    """Value of ½ q̇ᵀ H q̇ + cᵀ q̇ (for comparing solutions)."""
+    return float(0.5 * qd @ problem.H @ qd + problem.c @ qd)

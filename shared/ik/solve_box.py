@@ -1,0 +1,128 @@
+"""Fast path: an active-set solver for the small box QP, in numpy.
+
+For 7 variables and a positive definite H an active-set method finishes in a
+handful of 7×7 solves and returns the exact optimum (to rounding), which is
+faster than an interior-point solver (docs/arm.md, tests/bench/bench_arm.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.ik.exceptions import IKSolveError
+from shared.ik.problem import IKProblem
+
+_PDAS_ITERATIONS = 10  # it settles in 2-4 when it settles at all
+_MAX_ITERATIONS = 60  # each iteration adds or drops one bound; 7 variables need far fewer
+_TOL = 1e-12
+
+
+def _pdas(H, c, lower, upper, pinned, x):
+    """Primal-dual active set (Hintermüller, Ito, Kunisch 2003); None when it does not settle.
+
+    One 7×7 solve per iteration and usually 2-3 iterations, but it can cycle
+    when H is far from an M-matrix, hence the bounded loop and the fallback.
+    """
+    g = np.zeros_like(c)  # x is the unconstrained optimum on entry
+    act_lo = (x - g <= lower) | pinned
+    act_up = (x - g >= upper) & ~act_lo
+    for _ in range(_PDAS_ITERATIONS):
+        x = np.where(act_lo, lower, np.where(act_up, upper, 0.0))
+        free = ~(act_lo | act_up)
+        if free.any():
+            rhs = -(c[free] + H[free] @ x)  # x is zero on the free joints here
+            x[free] = np.linalg.solve(H[np.ix_(free, free)], rhs)
+        g = H @ x + c
+        new_lo = (x - g < lower) | pinned
+        new_up = (x - g > upper) & ~new_lo
+        if np.array_equal(new_lo, act_lo) and np.array_equal(new_up, act_up):
+            return x
+        act_lo, act_up = new_lo, new_up
+    return None
+
+
+def _primal_active_set(H, c, lower, upper, pinned, x):
+    """Primal active set from a feasible start: always converges for positive definite H."""
+    n = c.shape[0]
+    at_lower = (x <= lower) & ~pinned
+    at_upper = (x >= upper) & ~pinned & ~at_lower
+    scale = 1.0 + float(np.max(np.abs(c), initial=0.0))
+    for _ in range(_MAX_ITERATIONS):
+        free = ~(pinned | at_lower | at_upper)
+        g = H @ x + c
+        step = np.zeros(n)
+        if free.any():
+            step[free] = -np.linalg.solve(H[np.ix_(free, free)], g[free])
+        if np.max(np.abs(step)) <= _TOL * (1.0 + float(np.max(np.abs(x)))):
+            # Free optimum: a bound is right if its multiplier pushes outward.
+            wrong = np.where(at_lower, -g, 0.0) + np.where(at_upper, g, 0.0)
+            k = int(np.argmax(wrong))
+            if wrong[k] <= 1e-12 * scale:
+                return x
+            at_lower[k] = at_upper[k] = False
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(step > 0.0, (upper - x) / step, np.where(step < 0.0, (lower - x) / step, np.inf))
+        room[~free] = np.inf
+        k = int(np.argmin(room))
+        alpha = room[k]
+        if alpha >= 1.0:
+            x = x + step
+            continue
+        x = x + max(alpha, 0.0) * step
+        if step[k] > 0.0:
+            x[k], at_upper[k] = upper[k], True
+        else:
+            x[k], at_lower[k] = lower[k], True
+    raise IKSolveError(f"box QP did not converge in {_MAX_ITERATIONS} iterations", status="max_iterations")
+
+
+def solve_box_qp(H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Minimise ½ xᵀHx + cᵀx subject to lower ≤ x ≤ upper (H positive definite); returns x.
+
+    Tries the primal-dual active set method from the unconstrained optimum
+    (fast, usually 2-3 solves); if it does not settle, or its answer fails the
+    KKT check, runs the primal active set method from the clipped optimum:
+    Newton steps on the free variables cut at the first bound hit, releasing
+    the bound with the most wrongly signed multiplier at each free optimum.
+
+    Raises:
+        IKSolveError: the box is empty, H is singular on the free variables,
+            or no convergence within the iteration limit.
+    """
+    if np.any(lower > upper):
+        raise IKSolveError("box is empty: some lower bound exceeds its upper bound", status="infeasible")
+    pinned = lower >= upper  # equal bounds never move
+    try:
+        x_free = np.linalg.solve(H, -c)
+        x = _pdas(H, c, lower, upper, pinned, x_free)
+        if x is not None and _satisfies_kkt(H, c, lower, upper, x):
+            return x
+        return _primal_active_set(H, c, lower, upper, pinned, np.clip(x_free, lower, upper))
+    except np.linalg.LinAlgError as exc:
+        raise IKSolveError("Hessian is singular on the free joints", status="singular") from exc
+
+
+def _satisfies_kkt(H, c, lower, upper, x) -> bool:
+    """Feasible, and the gradient vanishes on free joints and points outward on bound ones."""
+    tol = 1e-9 * (1.0 + float(np.max(np.abs(c), initial=0.0)))
+    if np.any(x < lower - 1e-12) or np.any(x > upper + 1e-12):
+        return False
+    g = H @ x + c
+    pinned = lower >= upper
+    at_lo = (x <= lower) & ~pinned
+    at_up = (x >= upper) & ~pinned & ~at_lo
+    free = ~(pinned | at_lo | at_up)
+    return bool(np.all(np.abs(g[free]) <= tol) and np.all(g[at_lo] >= -tol) and np.all(g[at_up] <= tol))
+
+
+def solve_ik_box(problem: IKProblem) -> np.ndarray:
+    """Solve the box QP of ``problem`` with :func:`solve_box_qp`; returns q̇ (7,) [rad/s].
+
+    Raises:
+        IKSolveError: see :func:`solve_box_qp`; the problem is attached.
+    """
+    try:
+        return solve_box_qp(problem.H, problem.c, problem.lower, problem.upper)
+    except IKSolveError as exc:
+        raise IKSolveError(str(exc), status=exc.status, problem=problem) from exc
