@@ -1,0 +1,114 @@
+"""KUKA LWR 4 joint model: velocity commands integrated under position/velocity/acceleration limits.
+
+The limits are those of ``shared.kinematics``. A command that would break one is clipped, never
+obeyed, and the clip is counted. The position limit is kept by braking in time: a joint never
+moves faster than the speed from which it can still stop before its limit at full deceleration.
+Pure math.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from shared import kinematics, robot
+
+# Link capsules for collision checks: (first frame, last frame, radius m) between joint-frame
+# origins of kinematics.joint_frames (0 base, 2 shoulder, 4 elbow, 6 wrist, 7 flange, 8 tool).
+# Radii are those of the LWR 4 housings (about 0.14 m across at the shoulder), rounded up.
+LINK_CAPSULES = (
+    (0, 2, 0.075),  # base column to the shoulder
+    (2, 4, 0.070),  # upper arm
+    (4, 6, 0.065),  # forearm
+    (6, 7, 0.055),  # wrist
+    (7, 8, 0.045),  # PG70 gripper body and fingers up to the tool centre point
+)
+LINK_NAMES = ("base_column", "upper_arm", "forearm", "wrist", "gripper")
+GRIPPER_CAPSULE = len(LINK_CAPSULES) - 1
+
+# Mass of each capsule (kg) at its midpoint, for the arm's centre of mass (balance drift).
+LINK_MASSES = (2.5, 4.0, 3.5, 2.0, 1.5)
+
+
+class ArmState(NamedTuple):
+    """q (7,) rad and qd (7,) rad/s."""
+
+    q: np.ndarray
+    qd: np.ndarray
+
+
+class ArmLimitCounts(NamedTuple):
+    """Joints whose command was clipped in the last step, per limit (0..7 each); invalid: non-finite."""
+
+    velocity: int
+    acceleration: int
+    position: int
+    invalid: int
+
+
+def braking_speed(distance: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
+    """Largest speed v >= 0 with v*dt + v^2/(2a) <= distance: after this step the joint can still
+    stop within the distance left to its limit (the discrete stop is shorter than the continuous one)."""
+    d = np.maximum(distance, 0.0)
+    return -accel * dt + np.sqrt((accel * dt) ** 2 + 2.0 * accel * d)
+
+
+def velocity_bounds(state: ArmState, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Allowed (lower, upper) joint speeds (7,) for the next step: velocity, acceleration and
+    braking-to-the-position-limit boxes intersected; where they do not meet, lower = upper."""
+    q, qd = state.q, state.qd
+    vmax, amax, qmax = kinematics.VELOCITY_LIMITS, kinematics.ACCEL_LIMITS, kinematics.JOINT_LIMITS
+    upper = np.minimum.reduce([vmax, qd + amax * dt, braking_speed(qmax - q, amax, dt)])
+    lower = np.maximum.reduce([-vmax, qd - amax * dt, -braking_speed(q + qmax, amax, dt)])
+    lower = np.minimum(lower, upper)
+    return lower, upper
+
+
+def step_arm(state: ArmState, qd_cmd, dt: float) -> tuple[ArmState, ArmLimitCounts]:
+    """Apply the commanded joint speeds (7,) rad/s for dt s; non-finite entries count as 0."""
+    cmd = np.asarray(qd_cmd, dtype=float).reshape(kinematics.N_JOINTS)
+    bad = ~np.isfinite(cmd)
+    cmd = np.where(bad, 0.0, cmd)
+    vmax = kinematics.VELOCITY_LIMITS
+    lower, upper = velocity_bounds(state, dt)
+    qd = np.clip(cmd, lower, upper)
+    clipped = np.abs(qd - cmd) > 1e-12
+    vel_hit = clipped & (np.abs(cmd) > vmax)
+    acc_hit = clipped & ~vel_hit & (np.abs(cmd - state.qd) > kinematics.ACCEL_LIMITS * dt)
+    pos_hit = clipped & ~vel_hit & ~acc_hit
+    q = np.clip(state.q + qd * dt, -kinematics.JOINT_LIMITS, kinematics.JOINT_LIMITS)
+    counts = ArmLimitCounts(int(vel_hit.sum()), int(acc_hit.sum()), int(pos_hit.sum()), int(bad.sum()))
+    return ArmState(q, qd), counts
+
+
+def link_points(frames: np.ndarray) -> np.ndarray:
+    """Capsule end points (n_capsules, 2, 3) from joint frames (9, 4, 4), in the frames' frame."""
+    return np.array([[frames[a, :3, 3], frames[b, :3, 3]] for a, b, _ in LINK_CAPSULES])
+
+
+def capsule_radii() -> np.ndarray:
+    return np.array([r for _, _, r in LINK_CAPSULES])
+
+
+def arm_com_in_base(q) -> np.ndarray:
+    """Centre of mass (3,) of the arm in the arm-base frame (link masses at capsule midpoints)."""
+    pts = link_points(kinematics.joint_frames(q))
+    mids = pts.mean(axis=1)
+    m = np.array(LINK_MASSES)
+    return (m[:, None] * mids).sum(axis=0) / m.sum()
+
+
+def arm_com_forward(q) -> float:
+    """The arm CoM's forward offset (m) from the wheel axle, in the platform frame."""
+    return float(robot.ARM_MOUNT[0] + arm_com_in_base(q)[0])
+
+
+def arm_base_in_world(x: float, y: float, theta: float) -> np.ndarray:
+    """Arm base (4, 4) in the world for a platform pose."""
+    return robot.platform_to_world(x, y, theta) @ robot.arm_base_in_platform()
+
+
+def tool_in_world(x: float, y: float, theta: float, q) -> np.ndarray:
+    """Tool centre point (4, 4) in the world: world <- platform <- arm base <- tool."""
+    return arm_base_in_world(x, y, theta) @ kinematics.tool_pose(q)

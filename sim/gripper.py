@@ -1,0 +1,106 @@
+"""Schunk PG70 parallel gripper: finite-speed fingers, grasp test, held and released objects.
+
+Pure math. Objects are upright cylinders given by their base centre (3,), radius and height.
+The fingers close along the tool y axis; the tool z axis is the approach direction.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from shared import robot
+from shared.geometry import invert
+
+# The fingers must squeeze across the cylinder: the closing axis (tool y) may tilt at most this
+# much out of the horizontal plane.
+MAX_FINGER_TILT = math.radians(30.0)
+# Opening beyond the object's diameter at which a held object slips out of the fingers.
+RELEASE_MARGIN = 0.002  # m
+
+
+class GripperState(NamedTuple):
+    """opening (m, between the fingers), holding (object name or None),
+    held_offset (3,): the held object's base in the tool frame."""
+
+    opening: float
+    holding: str | None
+    held_offset: np.ndarray | None
+
+
+class Graspable(NamedTuple):
+    """Where an object stands: base (3,), radius, height (m)."""
+
+    base: np.ndarray
+    radius: float
+    height: float
+
+
+def initial_gripper() -> GripperState:
+    return GripperState(robot.GRIPPER_MAX_OPENING, None, None)
+
+
+def between_fingers(T_world_tool: np.ndarray, obj: Graspable) -> bool:
+    """True when the object's axis passes within GRIPPER_TOLERANCE of the tool centre point, at a
+    height on the object, with the fingers closing across it and the object narrower than the stroke."""
+    tcp = T_world_tool[:3, 3]
+    if 2.0 * obj.radius > robot.GRIPPER_MAX_OPENING:
+        return False
+    if not (obj.base[2] <= tcp[2] <= obj.base[2] + obj.height):
+        return False
+    if np.linalg.norm(tcp[:2] - obj.base[:2]) > robot.GRIPPER_TOLERANCE:
+        return False
+    finger_axis = T_world_tool[:3, 1]
+    return abs(float(finger_axis[2])) <= math.sin(MAX_FINGER_TILT)
+
+
+def step_gripper(state: GripperState, close: bool, dt: float, T_world_tool: np.ndarray,
+                 objects: dict[str, Graspable]) -> tuple[GripperState, str | None]:
+    """Move the fingers for dt s towards closed (close) or open, at GRIPPER_SPEED.
+
+    Returns the new state and an event: "grasp" when the fingers closed on an object between
+    them this step, "release" when they opened off a held object, else None. Closing with no
+    object between the fingers closes them fully (an empty grasp).
+    """
+    travel = robot.GRIPPER_SPEED * dt
+    if close:
+        if state.holding is not None:
+            return state, None
+        target = 0.0
+        candidate = None
+        for name in sorted(objects):
+            obj = objects[name]
+            if between_fingers(T_world_tool, obj) and 2.0 * obj.radius <= state.opening + 1e-9:
+                candidate = name
+                target = 2.0 * obj.radius
+                break
+        opening = max(state.opening - travel, target)
+        if candidate is not None and opening <= target + 1e-9:
+            base = objects[candidate].base
+            offset = (invert(T_world_tool) @ np.append(base, 1.0))[:3]
+            return GripperState(target, candidate, offset), "grasp"
+        return GripperState(opening, None, None), None
+    opening = min(state.opening + travel, robot.GRIPPER_MAX_OPENING)
+    if state.holding is not None:
+        held_radius = objects[state.holding].radius if state.holding in objects else 0.0
+        if opening > 2.0 * held_radius + RELEASE_MARGIN:
+            return GripperState(opening, None, None), "release"
+        return GripperState(opening, state.holding, state.held_offset), None
+    return GripperState(opening, None, None), None
+
+
+def held_object_base(T_world_tool: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """World position (3,) of a held object's base: it moves rigidly with the tool."""
+    return (T_world_tool @ np.append(offset, 1.0))[:3]
+
+
+def resting_height(xy: np.ndarray, z: float, surfaces: list[tuple[callable, float]]) -> float:
+    """Height (m) a released object falls to: the highest surface top under its centre that is not
+    above it (within 1 cm), else the floor. ``surfaces``: (footprint_distance(p) -> m, top m)."""
+    best = 0.0
+    for distance, top in surfaces:
+        if distance(xy) <= 0.0 and top <= z + 0.01 and top > best:
+            best = top
+    return best

@@ -1,0 +1,171 @@
+"""Segway RMP200 model: differential drive with limits, wheel slip, odometry and balance drift.
+
+Pure math: a ``PlatformState`` and the inputs go in, a new ``PlatformState`` comes out.
+Noise is drawn by the caller (``PlatformNoise``) so the model itself has no generator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from shared import robot
+from shared.geometry import wrap_angle
+
+# --- model parameters (docs/simulator.md) -------------------------------------------------------
+SLIP_STD = 0.02  # relative, per wheel and tick: ground speed = wheel speed * (1 + slip)
+ODOM_SPEED_STD = 0.005  # m/s, white noise on each measured wheel speed
+YAW_RATE_STD = 0.005  # rad/s, gyro noise on the reported yaw rate
+# Balance drift (paper §V-B): the balancing base rolls to keep the combined centre of mass over
+# the axle. The base moves DRIFT_GAIN times the arm CoM's forward shift, lagging by DRIFT_TAU.
+ARM_MASS = 15.0  # kg, LWR 4 with gripper
+BASE_MASS = 80.0  # kg, RMP200 with its superstructure and batteries
+DRIFT_GAIN = ARM_MASS / (ARM_MASS + BASE_MASS)  # m of base motion per m of arm CoM shift
+DRIFT_TAU = 0.8  # s, first-order lag of the balance controller
+BODY_COM_HEIGHT = 0.5  # m, height of the base's centre of mass over the axle (sets the lean)
+
+
+class WheelCommand(NamedTuple):
+    """u_left, u_right in wheel revolutions per second (Eq. 9-10) and the sim time (s) it came."""
+
+    u_left: float
+    u_right: float
+    stamp: float
+
+
+class PlatformNoise(NamedTuple):
+    """Per-tick random draws: slip (2,) relative, odom (2,) m/s, gyro () rad/s."""
+
+    slip: np.ndarray
+    odom: np.ndarray
+    gyro: float
+
+    @staticmethod
+    def zero() -> "PlatformNoise":
+        return PlatformNoise(np.zeros(2), np.zeros(2), 0.0)
+
+    @staticmethod
+    def draw(rng: np.random.Generator) -> "PlatformNoise":
+        return PlatformNoise(rng.normal(0.0, SLIP_STD, 2), rng.normal(0.0, ODOM_SPEED_STD, 2),
+                             float(rng.normal(0.0, YAW_RATE_STD)))
+
+
+@dataclass(frozen=True)
+class PlatformState:
+    """True pose (x, y m, theta rad), commanded body speeds after limits (v m/s, omega rad/s),
+    odometry (measured wheel speeds v_left/v_right m/s, integrated dist_left/dist_right m,
+    yaw_rate rad/s), balance drift (drift m: displacement so far, drift_v m/s) and pitch (rad)."""
+
+    x: float
+    y: float
+    theta: float
+    v: float = 0.0
+    omega: float = 0.0
+    v_left: float = 0.0
+    v_right: float = 0.0
+    dist_left: float = 0.0
+    dist_right: float = 0.0
+    yaw_rate: float = 0.0
+    drift: float = 0.0
+    drift_v: float = 0.0
+    pitch: float = 0.0
+
+
+class LimitCounts(NamedTuple):
+    """How many of the last step's limits clipped the command (0 or 1 each)."""
+
+    speed: int
+    accel: int
+    yaw_rate: int
+    yaw_acc: int
+
+
+def wheel_speeds_to_body(u_left: float, u_right: float) -> tuple[float, float]:
+    """Inverse of Eq. 9-10 and 12: (v m/s, phi_dot rad/s) from wheel rev/s."""
+    circumference = math.pi * robot.WHEEL_DIAMETER
+    v = circumference * (u_left + u_right) / 2.0
+    omega = circumference * (u_right - u_left) / robot.WHEELBASE
+    return v, omega
+
+
+def command_target(cmd: WheelCommand | None, now: float) -> tuple[float, float]:
+    """Body speeds the RMP aims for: the command, or zero when it is older than COMMAND_TIMEOUT."""
+    if cmd is None or now - cmd.stamp > robot.COMMAND_TIMEOUT:
+        return 0.0, 0.0
+    if not (math.isfinite(cmd.u_left) and math.isfinite(cmd.u_right)):
+        return 0.0, 0.0
+    return wheel_speeds_to_body(cmd.u_left, cmd.u_right)
+
+
+def _ramp(current: float, target: float, max_rate: float, dt: float) -> tuple[float, bool]:
+    step = max_rate * dt
+    if target > current + step:
+        return current + step, True
+    if target < current - step:
+        return current - step, True
+    return target, False
+
+
+def limit_body_speeds(v: float, omega: float, v_target: float, omega_target: float,
+                      dt: float) -> tuple[float, float, LimitCounts]:
+    """Clip the target to |v| <= V_MAX, |omega| <= YAW_RATE_MAX, then ramp with A_MAX, YAW_ACC_MAX."""
+    v_clip = float(np.clip(v_target, -robot.V_MAX, robot.V_MAX))
+    w_clip = float(np.clip(omega_target, -robot.YAW_RATE_MAX, robot.YAW_RATE_MAX))
+    v_new, acc_hit = _ramp(v, v_clip, robot.A_MAX, dt)
+    w_new, yacc_hit = _ramp(omega, w_clip, robot.YAW_ACC_MAX, dt)
+    counts = LimitCounts(int(v_clip != v_target), int(acc_hit), int(w_clip != omega_target), int(yacc_hit))
+    return v_new, w_new, counts
+
+
+def drift_target(arm_com_x: float, arm_com_x_home: float) -> float:
+    """Base displacement (m, forward) that puts the combined CoM back over the axle."""
+    return DRIFT_GAIN * (arm_com_x - arm_com_x_home)
+
+
+def step_platform(state: PlatformState, cmd: WheelCommand | None, now: float, dt: float,
+                  arm_com_x: float, arm_com_x_home: float,
+                  noise: PlatformNoise) -> tuple[PlatformState, LimitCounts]:
+    """Advance the platform by dt (s).
+
+    The wheels follow the commanded speeds within the limits plus the balance drift velocity;
+    the ground moves with the wheels times (1 + slip); odometry reports the wheel motion plus
+    measurement noise, so slip and noise make odometry drift from the truth.
+    ``arm_com_x``: the arm's CoM forward of the axle (m, platform frame), now and at home.
+    """
+    v_target, w_target = command_target(cmd, now)
+    v, omega, counts = limit_body_speeds(state.v, state.omega, v_target, w_target, dt)
+
+    # First-order lag towards the balance displacement; its speed adds to the wheel speed.
+    d_goal = drift_target(arm_com_x, arm_com_x_home)
+    drift_v = (d_goal - state.drift) / DRIFT_TAU
+    drift = state.drift + drift_v * dt
+
+    half_track = robot.WHEELBASE / 2.0
+    wheel_left = v + drift_v - omega * half_track
+    wheel_right = v + drift_v + omega * half_track
+    ground_left = wheel_left * (1.0 + float(noise.slip[0]))
+    ground_right = wheel_right * (1.0 + float(noise.slip[1]))
+    v_ground = (ground_left + ground_right) / 2.0
+    w_ground = (ground_right - ground_left) / robot.WHEELBASE
+
+    # Exact arc integration over the tick.
+    theta_mid = state.theta + 0.5 * w_ground * dt
+    x = state.x + v_ground * dt * math.cos(theta_mid)
+    y = state.y + v_ground * dt * math.sin(theta_mid)
+    theta = float(wrap_angle(state.theta + w_ground * dt))
+
+    v_left_meas = wheel_left + float(noise.odom[0])
+    v_right_meas = wheel_right + float(noise.odom[1])
+    # The body leans back against the arm's extra forward moment as far as the drift has
+    # progressed (the lean is what the rolling wheels set up): balance of moments about the axle.
+    pitch = -math.atan2(ARM_MASS * drift / DRIFT_GAIN, BASE_MASS * BODY_COM_HEIGHT)
+    new = replace(
+        state, x=x, y=y, theta=theta, v=v, omega=omega,
+        v_left=v_left_meas, v_right=v_right_meas,
+        dist_left=state.dist_left + v_left_meas * dt, dist_right=state.dist_right + v_right_meas * dt,
+        yaw_rate=w_ground + noise.gyro, drift=drift, drift_v=drift_v, pitch=pitch,
+    )
+    return new, counts

@@ -1,0 +1,248 @@
+"""The simulated world: scenario geometry, movers, the robot, held objects, collisions, events.
+
+``World`` holds the mutable state and advances it with ``step(commands, dt)``; everything it
+does is delegated to the pure models in sim/platform.py, sim/arm.py, sim/gripper.py and
+sim/collisions.py. No I/O, no clock: the service owns time and the network.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shared import kinematics, robot
+from shared.scenario import Scenario
+from sim import arm as arm_model
+from sim import collisions
+from sim import gripper as gripper_model
+from sim import platform as platform_model
+
+# The gripper capsule may touch an object whose axis is this close to the tool centre point
+# (horizontally): the object is in the gripper's mouth, being grasped.
+GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
+
+
+def mover_positions(sc: Scenario, t: float) -> np.ndarray:
+    """Positions (n_movers, 2) of the movers at time t (s).
+
+    A mover starts at its first waypoint and walks at its speed along the polyline; with
+    ``loop`` it walks back to the first waypoint and repeats (two waypoints: back and forth),
+    without it stops at the last one. One waypoint or zero speed: it stands still.
+    """
+    out = np.zeros((len(sc.movers), 2))
+    for i, m in enumerate(sc.movers):
+        pts = m.waypoints
+        if m.loop and len(pts) > 1:
+            pts = np.vstack([pts, pts[:1]])
+        lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        total = float(lengths.sum())
+        if total < 1e-9 or m.speed <= 0.0:
+            out[i] = pts[0]
+            continue
+        s = m.speed * max(t, 0.0)
+        s = s % total if m.loop else min(s, total)
+        cum = np.concatenate([[0.0], np.cumsum(lengths)])
+        k = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(lengths) - 1))
+        frac = 0.0 if lengths[k] < 1e-12 else (s - cum[k]) / lengths[k]
+        out[i] = pts[k] + min(frac, 1.0) * (pts[k + 1] - pts[k])
+    return out
+
+
+@dataclass
+class Commands:
+    """What came in for this step; None means "nothing new" (the last one stays, subject to
+    its timeout). wheels (u_left, u_right) rev/s; qd (7,) rad/s; close bool."""
+
+    wheels: tuple[float, float] | None = None
+    qd: np.ndarray | None = None
+    close: bool | None = None
+
+
+@dataclass
+class Counters:
+    """Clips and collisions since the start, for truth/state and health."""
+
+    platform_speed_clips: int = 0
+    platform_accel_clips: int = 0
+    arm_velocity_clips: int = 0
+    arm_accel_clips: int = 0
+    arm_position_clips: int = 0
+    arm_invalid_commands: int = 0
+    collisions: int = 0
+    grasps: int = 0
+    releases: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class World:
+    """The whole simulated state. Build with ``World.from_scenario``."""
+
+    scenario: Scenario
+    platform: platform_model.PlatformState
+    arm: arm_model.ArmState
+    gripper: gripper_model.GripperState
+    objects: dict[str, np.ndarray]
+    rng: np.random.Generator
+    t: float = 0.0
+    tick: int = 0
+    arm_com_home: float = 0.0
+    wheel_cmd: platform_model.WheelCommand | None = None
+    arm_cmd: tuple[np.ndarray, float] | None = None
+    close_cmd: bool = False
+    counters: Counters = field(default_factory=Counters)
+    events: list[dict] = field(default_factory=list)
+    in_contact: set[str] = field(default_factory=set)
+    platform_contact: collisions.Contact = collisions.Contact(math.inf, "platform", "")
+    arm_contact: collisions.Contact = collisions.Contact(math.inf, "arm", "")
+    min_platform_clearance: float = math.inf
+    min_arm_clearance: float = math.inf
+    timed_out: bool = False
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario, rng: np.random.Generator | None = None) -> "World":
+        """The world at t = 0. ``rng`` drives slip and odometry noise (default: from sc.seed)."""
+        x, y, theta = (float(v) for v in sc.robot.start)
+        q0 = np.clip(sc.robot.arm_home, -kinematics.JOINT_LIMITS, kinematics.JOINT_LIMITS)
+        world = cls(
+            scenario=sc,
+            platform=platform_model.PlatformState(x, y, theta),
+            arm=arm_model.ArmState(q0.copy(), np.zeros(kinematics.N_JOINTS)),
+            gripper=gripper_model.initial_gripper(),
+            objects={o.name: o.position.copy() for o in sc.objects},
+            rng=rng if rng is not None else np.random.default_rng(sc.seed),
+            arm_com_home=arm_model.arm_com_forward(q0),
+        )
+        world._update_contacts()
+        return world
+
+    # --- derived quantities ---------------------------------------------------------------------
+    def tool_pose(self) -> np.ndarray:
+        """Tool centre point (4, 4) in the world."""
+        p = self.platform
+        return arm_model.tool_in_world(p.x, p.y, p.theta, self.arm.q)
+
+    def arm_frames_world(self) -> np.ndarray:
+        """Joint frames (9, 4, 4) of the arm in the world."""
+        p = self.platform
+        return arm_model.arm_base_in_world(p.x, p.y, p.theta) @ kinematics.joint_frames(self.arm.q)
+
+    def movers(self) -> np.ndarray:
+        return mover_positions(self.scenario, self.t)
+
+    def mover_radii(self) -> np.ndarray:
+        return np.array([m.radius for m in self.scenario.movers])
+
+    @property
+    def collision(self) -> bool:
+        return bool(self.in_contact)
+
+    # --- stepping -------------------------------------------------------------------------------
+    def step(self, commands: Commands, dt: float) -> None:
+        """Advance everything by dt (s) under the commands; events of this step go to ``events``."""
+        self._take_commands(commands)
+        arm_cmd = np.zeros(kinematics.N_JOINTS)
+        # The arm, like the RMP, stops on a command older than COMMAND_TIMEOUT.
+        if self.arm_cmd is not None and self.t - self.arm_cmd[1] <= robot.COMMAND_TIMEOUT:
+            arm_cmd = self.arm_cmd[0]
+        self.arm, arm_counts = arm_model.step_arm(self.arm, arm_cmd, dt)
+        c = self.counters
+        c.arm_velocity_clips += arm_counts.velocity
+        c.arm_accel_clips += arm_counts.acceleration
+        c.arm_position_clips += arm_counts.position
+        c.arm_invalid_commands += arm_counts.invalid
+
+        self.platform, limits = platform_model.step_platform(
+            self.platform, self.wheel_cmd, self.t, dt,
+            arm_model.arm_com_forward(self.arm.q), self.arm_com_home,
+            platform_model.PlatformNoise.draw(self.rng))
+        c.platform_speed_clips += limits.speed + limits.yaw_rate
+        c.platform_accel_clips += limits.accel + limits.yaw_acc
+
+        self.tick += 1
+        self.t = self.tick * dt
+        self._step_gripper(dt)
+        self._update_contacts()
+        if not self.timed_out and self.t >= self.scenario.max_time - 1e-9:
+            self.timed_out = True
+            self.events.append({"kind": "timeout", "t": self.t})
+
+    def _take_commands(self, commands: Commands) -> None:
+        if commands.wheels is not None:
+            self.wheel_cmd = platform_model.WheelCommand(float(commands.wheels[0]), float(commands.wheels[1]), self.t)
+        if commands.qd is not None:
+            self.arm_cmd = (np.asarray(commands.qd, dtype=float).reshape(kinematics.N_JOINTS).copy(), self.t)
+        if commands.close is not None:
+            self.close_cmd = bool(commands.close)
+
+    def _graspables(self) -> dict[str, gripper_model.Graspable]:
+        sc = self.scenario
+        return {o.name: gripper_model.Graspable(self.objects[o.name], o.radius, o.height) for o in sc.objects}
+
+    def _step_gripper(self, dt: float) -> None:
+        T_tool = self.tool_pose()
+        graspables = self._graspables()
+        free = {n: g for n, g in graspables.items() if n != self.gripper.holding}
+        held_before = self.gripper.holding
+        self.gripper, event = gripper_model.step_gripper(self.gripper, self.close_cmd, dt, T_tool,
+                                                         free if held_before is None else graspables)
+        if self.gripper.holding is not None:
+            self.objects[self.gripper.holding] = gripper_model.held_object_base(T_tool, self.gripper.held_offset)
+        if event == "grasp":
+            self.counters.grasps += 1
+            name = self.gripper.holding
+            self.events.append({"kind": "grasp", "object": name, "position": self.objects[name].tolist(),
+                                "t": self.t})
+        elif event == "release":
+            self.counters.releases += 1
+            pos = self.objects[held_before].copy()
+            surfaces = [(lambda p, ob=ob: ob.footprint_distance(p), ob.height) for ob in self.scenario.obstacles]
+            pos[2] = gripper_model.resting_height(pos[:2], float(pos[2]), surfaces)
+            self.objects[held_before] = pos
+            self.events.append({"kind": "release", "object": held_before, "position": pos.tolist(), "t": self.t})
+
+    def _update_contacts(self) -> None:
+        sc = self.scenario
+        movers, radii = self.movers(), self.mover_radii()
+        walls = np.array([np.stack([w.start, w.end]) for w in sc.walls]).reshape(-1, 2, 2)
+        p = self.platform
+        self.platform_contact = collisions.platform_contact(
+            np.array([p.x, p.y]), robot.FOOTPRINT_RADIUS, walls, sc.obstacles, movers, radii)
+
+        frames = self.arm_frames_world()
+        ends = arm_model.link_points(frames)
+        points, prad, pidx = collisions.sample_capsules(ends, arm_model.capsule_radii())
+        tcp = frames[-1, :3, 3]
+        cylinders, skip = [], {}
+        for o in sc.objects:
+            if o.name == self.gripper.holding:
+                continue  # a held object moves with the tool; it is not an obstacle to it
+            base = self.objects[o.name]
+            cylinders.append(collisions.Cylinder(o.name, base, o.radius, o.height))
+            if np.linalg.norm(tcp[:2] - base[:2]) <= GRASP_ZONE + o.radius:
+                skip[f"object:{o.name}"] = {arm_model.GRIPPER_CAPSULE}
+        self.arm_contact = collisions.arm_contact(points, prad, pidx, list(arm_model.LINK_NAMES), walls, sc.obstacles,
+                                                  movers, radii, cylinders, skip)
+        self.min_platform_clearance = min(self.min_platform_clearance, self.platform_contact.clearance)
+        self.min_arm_clearance = min(self.min_arm_clearance, self.arm_contact.clearance)
+
+        touching = set()
+        for contact in (self.platform_contact, self.arm_contact):
+            if contact.clearance < 0.0:
+                touching.add(f"{contact.part}|{contact.thing}")
+        for pair in sorted(touching - self.in_contact):
+            part, thing = pair.split("|")
+            self.counters.collisions += 1
+            self.events.append({"kind": "collision", "part": part, "with": thing, "t": self.t,
+                                "depth": -min(self.platform_contact.clearance if part == "platform"
+                                              else self.arm_contact.clearance, 0.0)})
+        self.in_contact = touching
+
+    def drain_events(self) -> list[dict]:
+        """Events since the last call, oldest first."""
+        out, self.events = self.events, []
+        return out
