@@ -1,0 +1,291 @@
+"""The Zenoh bus: session settings, typed publish/subscribe under ``mobman/<robot>/``.
+
+Settings are layered once, at the entry point: Zenoh config file → environment
+(``MOBMAN_ROBOT``, ``ZENOH_MODE``, ``ZENOH_CONNECT``, ``ZENOH_LISTEN``,
+``ZENOH_CONFIG``) → command line. Nothing deeper reads the environment.
+
+Received payloads are decoded and validated (``shared.messages``) in the
+subscriber callback, which is cheap and never blocks; invalid payloads are
+dropped, counted by reason and logged once per reason per interval. Valid
+messages are handed to the user's callback, which must be short too (the
+service runtime only stores them).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import zenoh
+
+from shared import codec, messages
+from shared.exceptions import DecodeError, MessageError, SettingsError
+
+log = logging.getLogger("mobman.bus")
+
+DEFAULT_ROBOT = "mm1"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LEASE_MS = 2000  # a killed session's tokens vanish within this (zenoh's default is 10 s)
+MODES = ("peer", "client", "router")
+
+
+def _split(value: str | None) -> list[str]:
+    return [v.strip() for v in (value or "").split(",") if v.strip()]
+
+
+@dataclass
+class BusSettings:
+    """Everything needed to open a session. ``connect``/``listen`` are zenoh endpoints."""
+
+    robot: str = DEFAULT_ROBOT
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    config_file: str | None = None
+    scouting: bool = False  # multicast scouting; off: endpoints are explicit
+    adminspace: bool = False
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise SettingsError(f"zenoh mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        if not self.robot or "/" in self.robot or "*" in self.robot:
+            raise SettingsError(f"robot name {self.robot!r} must be a single key chunk")
+
+    @classmethod
+    def layered(cls, env: Mapping[str, str] | None = None, **overrides) -> "BusSettings":
+        """Defaults, then the environment, then explicit overrides (None means not given)."""
+        env = os.environ if env is None else env
+        values: dict = {}
+        if env.get("ZENOH_CONFIG"):
+            values["config_file"] = env["ZENOH_CONFIG"]
+        if env.get("MOBMAN_ROBOT"):
+            values["robot"] = env["MOBMAN_ROBOT"]
+        if env.get("ZENOH_MODE"):
+            values["mode"] = env["ZENOH_MODE"]
+        if env.get("ZENOH_CONNECT"):
+            values["connect"] = _split(env["ZENOH_CONNECT"])
+        if env.get("ZENOH_LISTEN"):
+            values["listen"] = _split(env["ZENOH_LISTEN"])
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)
+
+    def prefix(self) -> str:
+        return f"mobman/{self.robot}"
+
+    def zenoh_config(self) -> zenoh.Config:
+        conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(self.connect))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(self.listen))
+        if not self.config_file:
+            conf.insert_json5("scouting/multicast/enabled", json.dumps(self.scouting))
+            conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+        if self.adminspace:
+            conf.insert_json5("adminspace/enabled", "true")
+            conf.insert_json5("adminspace/permissions/read", "true")
+        return conf
+
+
+def add_bus_arguments(parser) -> None:
+    """Command-line layer of BusSettings (the top of the stack)."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--robot", help="robot name: keys live under mobman/<robot>/ (env MOBMAN_ROBOT)")
+    g.add_argument("--mode", choices=MODES, help="zenoh session mode (env ZENOH_MODE, default peer)")
+    g.add_argument("--connect", action="append", help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (env ZENOH_CONNECT)")
+    g.add_argument("--listen", action="append", help="endpoint to listen on (env ZENOH_LISTEN)")
+    g.add_argument("--zenoh-config", help="zenoh json5 config file, the bottom layer (env ZENOH_CONFIG)")
+
+
+def bus_settings_from_args(args, env: Mapping[str, str] | None = None, **forced) -> BusSettings:
+    """Layer the command line over the environment; ``forced`` values win over both."""
+    given = {
+        "robot": getattr(args, "robot", None),
+        "mode": getattr(args, "mode", None),
+        "connect": getattr(args, "connect", None),
+        "listen": getattr(args, "listen", None),
+        "config_file": getattr(args, "zenoh_config", None),
+    }
+    given.update(forced)
+    return BusSettings.layered(env, **given)
+
+
+class DropCounter:
+    """Counts dropped messages by reason and logs each reason at most once per interval."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float = 10.0):
+        self.counts: Counter[str] = Counter()
+        self._last_log: dict[str, float] = {}
+        self._interval = interval_s
+        self._log = logger
+        self._lock = threading.Lock()
+
+    def drop(self, reason: str, detail: str, key: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.counts[reason] += 1
+            last = self._last_log.get(reason)
+            should_log = last is None or now - last >= self._interval
+            if should_log:
+                self._last_log[reason] = now
+            total = self.counts[reason]
+        if should_log:
+            self._log.warning("dropped message key=%s reason=%s detail=%r total=%d", key, reason, detail, total)
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counts)
+
+
+MessageCallback = Callable[[str, dict], None]
+
+
+class Bus:
+    """A Zenoh session bound to one robot's key space. Use it as a context manager."""
+
+    def __init__(self, settings: BusSettings, name: str = "client"):
+        self.settings = settings
+        self.name = name
+        self.prefix = settings.prefix()
+        self.drops = DropCounter(logging.getLogger(f"mobman.{name}"))
+        self._session: zenoh.Session | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._seq: Counter[str] = Counter()
+        self._pub_lock = threading.Lock()
+        self._entities: list = []
+        self._attachment = name.encode()
+
+    # -- lifecycle ------------------------------------------------------------
+    def open(self) -> "Bus":
+        self._session = zenoh.open(self.settings.zenoh_config())
+        return self
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass  # already gone with its session
+        self._entities.clear()
+        self._publishers.clear()
+        session, self._session = self._session, None
+        session.close()
+
+    def __enter__(self) -> "Bus":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("bus is not open")
+        return self._session
+
+    def key(self, suffix: str) -> str:
+        return f"{self.prefix}/{suffix}"
+
+    def suffix(self, key: str) -> str:
+        return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
+
+    # -- publishing -----------------------------------------------------------
+    def _publisher(self, suffix: str) -> zenoh.Publisher:
+        pub = self._publishers.get(suffix)
+        if pub is None:
+            control = suffix.startswith(("cmd/", "clock", "sensor/", "state/", "coord/", "perception/"))
+            pub = self.session.declare_publisher(
+                self.key(suffix),
+                encoding=zenoh.Encoding.APPLICATION_MSGPACK if hasattr(zenoh.Encoding, "APPLICATION_MSGPACK") else None,
+                congestion_control=zenoh.CongestionControl.BLOCK if control else zenoh.CongestionControl.DROP,
+                express=True,
+            )
+            self._publishers[suffix] = pub
+            self._entities.append(pub)
+        return pub
+
+    def next_seq(self, suffix: str) -> int:
+        with self._pub_lock:
+            seq = self._seq[suffix]
+            self._seq[suffix] += 1
+        return seq
+
+    def publish(self, suffix: str, msg: dict, stamp: float | None = None, tick: int | None = None, check: bool = True) -> dict:
+        """Stamp, validate (for schema keys) and publish ``msg`` on ``mobman/<robot>/<suffix>``.
+
+        ``stamp``/``tick`` fill the header unless the message has them. Raises
+        MessageError if the message does not match its schema.
+        """
+        out = dict(msg)
+        out.setdefault("stamp", time.time() if stamp is None else stamp)
+        out.setdefault("tick", tick)
+        out["seq"] = self.next_seq(suffix)
+        payload = codec.encode(out)
+        if check:
+            messages.validate(suffix, codec.decode(payload))
+        self.publish_bytes(suffix, payload)
+        return out
+
+    def publish_bytes(self, suffix: str, payload: bytes) -> None:
+        self._publisher(suffix).put(payload, attachment=self._attachment)
+
+    # -- subscribing ----------------------------------------------------------
+    def subscribe(self, suffix: str, callback: MessageCallback, validate: bool = True):
+        """Subscribe to one key (or a key expression) under the robot's prefix.
+
+        ``callback(suffix, msg)`` gets only valid, decoded messages; it runs on a
+        zenoh thread and must be short.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key_suffix = self.suffix(str(sample.key_expr))
+            try:
+                payload = sample.payload.to_bytes()
+                if len(payload) > messages.MAX_PAYLOAD_BYTES:
+                    raise MessageError("too_large", f"{len(payload)} bytes")
+                msg = codec.decode(payload)
+                if validate:
+                    msg = messages.validate(key_suffix, msg)
+            except (DecodeError, MessageError) as exc:
+                self.drops.drop(exc.reason, str(exc), key_suffix)
+                return
+            try:
+                callback(key_suffix, msg)
+            except Exception:  # a bug in a callback must not kill the zenoh thread
+                log.exception("subscriber callback failed for %s", key_suffix)
+                self.drops.drop("callback_error", "see log", key_suffix)
+
+        sub = self.session.declare_subscriber(self.key(suffix), on_sample)
+        self._entities.append(sub)
+        return sub
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]):
+        """Subscribe to any key expression (not prefixed), with undecoded samples."""
+        sub = self.session.declare_subscriber(key_expr, callback)
+        self._entities.append(sub)
+        return sub
+
+    # -- liveliness -----------------------------------------------------------
+    def declare_token(self, suffix: str):
+        token = self.session.liveliness().declare_token(self.key(suffix))
+        self._entities.append(token)
+        return token
+
+    def watch_liveliness(self, suffix_expr: str, on_change: Callable[[str, bool], None]):
+        """Call ``on_change(suffix, alive)`` for every token matching, including those already present."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            on_change(self.suffix(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(self.key(suffix_expr), on_sample, history=True)
+        self._entities.append(sub)
+        return sub

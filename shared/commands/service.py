@@ -1,0 +1,38 @@
+"""``mobman service NAME [options]``: start one service, as ``python -m services.NAME`` does."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import runpy
+import sys
+
+import services
+
+
+def service_names() -> list[str]:
+    names = [m.name for m in pkgutil.iter_modules(services.__path__) if m.ispkg]
+    return sorted(names + ["sim"])
+
+
+def run_service(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: mobman service NAME [options]\n\nservices: " + ", ".join(service_names()))
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in service_names():
+        print(f"mobman service: unknown service {name!r}; known: {', '.join(service_names())}", file=sys.stderr)
+        return 2
+    module = "sim" if name == "sim" else f"services.{name}"
+    importlib.import_module(module)  # fail early, with a clear import error
+    sys.argv = [f"mobman service {name}", *rest]
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("service", help="start one service (same as python -m services.NAME)", add_help=False)
+    p.set_defaults(func=lambda args: run_service(sys.argv[2:]))

@@ -1,0 +1,31 @@
+"""Named errors of the shared library."""
+
+from __future__ import annotations
+
+
+class MobmanError(Exception):
+    """Base of every error this project raises on purpose."""
+
+
+class DecodeError(MobmanError):
+    """A payload is not a msgpack map."""
+
+    reason = "undecodable"
+
+
+class MessageError(MobmanError):
+    """A decoded message does not match the schema of its key.
+
+    ``reason`` is a short, stable label used to count drops
+    (``missing_field``, ``wrong_type``, ``wrong_shape``, ``not_finite``,
+    ``out_of_range``, ``too_large``, ``unknown_key``); the message says which field and why.
+    """
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+class SettingsError(MobmanError):
+    """A setting (config file, environment variable, option) is invalid."""
