@@ -89,3 +89,12 @@ def camera_in_tool() -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = CAMERA_IN_TOOL
     return T
+
+# --- Green marker on graspable objects (shared by sim/camera.py and services/perception) ---
+# Every graspable object carries a green label band around its body; a band looks the same
+# from any horizontal approach direction, so the marker needs no orientation in the scenario.
+MARKER_BAND_HEIGHT = 0.04  # m, height of the green band (a bottle label)
+MARKER_HEIGHT_FRACTION = 0.5  # band centre at this fraction of the object height: the grasp height
+# Pre-grasp pose of the visual servo: the tool point this far before the object's axis, on the
+# horizontal line through the marker centre; the coordinator then moves the tool this far forward.
+PREGRASP_STANDOFF = 0.10  # m
