@@ -1,0 +1,137 @@
+"""FRI device side of the bridge: answer every measurement at once; Zenoh-free, one thread.
+
+``FriBridge.run(stop)`` receives measurement datagrams on its UDP socket and
+answers each from the same thread before doing anything else (decide_command is
+a few microseconds). Joint states go to ``on_joints(msg)`` at ``publish_rate``;
+``set_command(qd)`` takes the latest ``cmd/arm`` from any thread.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.kuka_fri import protocol as p
+from services.kuka_fri.commander import JointVelocityEstimator, decide_command
+from services.kuka_fri.exceptions import BadDatagram
+
+COUNTER_NAMES = (
+    "measurements", "answers", "bad_datagrams", "missing_frames", "late_datagrams",
+    "timeouts", "device_lost_events", "stale_command_cycles", "low_quality_cycles",
+)
+
+
+@dataclass(frozen=True)
+class FriSettings:
+    bind: tuple[str, int] = ("127.0.0.1", p.DEFAULT_PORT)
+    cmd_timeout: float = 0.2  # s: cmd/arm older than this is stale (4 periods of the 20 Hz arm control)
+    publish_rate: float = 100.0  # Hz of sensor/joints (FRI itself runs at up to 1 kHz)
+    late_factor: float = 1.5  # a measurement later than this many sample times after the last is late
+    device_timeout: float = 0.5  # s without a measurement: the controller counts as lost
+
+
+def _sample_time(m: np.ndarray) -> float:
+    t = float(m["intf"]["desiredMsrSampleTime"])
+    return t if 0.0 < t < 0.1 else 0.001
+
+
+class FriBridge:
+    def __init__(self, settings: FriSettings, on_joints: Callable[[dict], None]) -> None:
+        self.settings = settings
+        self.on_joints = on_joints
+        self.counters = {k: 0 for k in COUNTER_NAMES}
+        self.device_lost = True
+        self.mode = "none"
+        self.reason = "no measurement yet"
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(settings.bind)
+        self.address = self.sock.getsockname()
+        self._send_seq = 0
+        self._last_seq: int | None = None
+        self._last_rx = 0.0
+        self._last_pub = 0.0
+        self._q_cmd: np.ndarray | None = None
+        self._command: tuple[np.ndarray, float] | None = None  # (qd, monotonic receipt time)
+        self._qd = JointVelocityEstimator()
+
+    def set_command(self, qd: np.ndarray, now: float | None = None) -> None:
+        """Latest cmd/arm (7,) rad/s; a single reference assignment, safe from a callback thread."""
+        self._command = (np.asarray(qd, dtype=float).copy(), time.monotonic() if now is None else now)
+
+    def fresh_command(self, now: float) -> np.ndarray | None:
+        cmd = self._command
+        if cmd is None or now - cmd[1] > self.settings.cmd_timeout:
+            return None
+        return cmd[0]
+
+    def health(self) -> dict:
+        return {**self.counters, "device_lost": int(self.device_lost), "command_mode": self.mode, "hold_reason": self.reason}
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def handle_datagram(self, buf: bytes, sender: tuple[str, int], now: float) -> None:
+        try:
+            m = p.decode_measurement(buf)
+        except BadDatagram:
+            self.counters["bad_datagrams"] += 1
+            return
+        gap = self._check_timing(m, now)
+        decision = decide_command(m, self._q_cmd, self.fresh_command(now))
+        self._q_cmd = decision.joint_positions
+        self._send_seq = (self._send_seq + 1) & 0xFFFF
+        self.sock.sendto(p.encode(p.build_answer(m, self._send_seq, decision.joint_positions)), sender)
+        self.counters["answers"] += 1
+        if decision.reason == "cmd/arm stale":
+            self.counters["stale_command_cycles"] += 1
+        elif decision.reason == "quality below OK":
+            self.counters["low_quality_cycles"] += 1
+        self.mode, self.reason = decision.mode, decision.reason
+        q = m["data"]["msrJntPos"].astype(float)
+        qd = self._qd.update(q, gap * _sample_time(m))
+        if now - self._last_pub >= 1.0 / self.settings.publish_rate:
+            self._last_pub = now
+            self.on_joints({"q": q, "qd": qd})
+
+    def _check_timing(self, m: np.ndarray, now: float) -> int:
+        """Count gaps and lateness; returns the sequence gap to the previous measurement (0: none)."""
+        self.counters["measurements"] += 1
+        seq = int(m["head"]["sendSeqCount"])
+        gap = 0
+        if self._last_seq is not None and not self.device_lost:
+            gap = (seq - self._last_seq) & 0xFFFF
+            if gap >= 0x8000:  # reordered or repeated: not a gap
+                gap = 0
+            if gap > 1:
+                self.counters["missing_frames"] += gap - 1
+            if gap and now - self._last_rx > self.settings.late_factor * _sample_time(m) * gap:
+                self.counters["late_datagrams"] += 1
+        self._last_seq = seq
+        self._last_rx = now
+        self.device_lost = False
+        return gap
+
+    def run(self, stop: threading.Event) -> None:
+        self.sock.settimeout(0.05)
+        while not stop.is_set():
+            try:
+                buf, sender = self.sock.recvfrom(2048)
+            except socket.timeout:
+                buf = None
+            except OSError:
+                if stop.is_set():
+                    break
+                raise
+            now = time.monotonic()
+            if buf is not None:
+                self.handle_datagram(buf, sender, now)
+            elif not self.device_lost and now - self._last_rx > self.settings.device_timeout:
+                self.counters["timeouts"] += 1
+                self.counters["device_lost_events"] += 1
+                self.device_lost = True
+                self.reason = "controller silent"
