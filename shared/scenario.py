@@ -393,7 +393,8 @@ def validate_scenario(sc: Scenario) -> None:
 
     Raises:
         ScenarioError: seed negative; the platform starts overlapping a wall or obstacle; an
-            object (or a place) lies inside an obstacle or a wall; a task names an unknown
+            object (or a place) lies inside an obstacle or a wall; an object is wider than the
+            gripper's stroke; a task names an unknown
             object; a place puts the tool outside ``reachable_tool_height_band()``.
     """
     file = sc.path if sc.path is not None else "<scenario>"
@@ -416,6 +417,10 @@ def validate_scenario(sc: Scenario) -> None:
                             f"platform footprint (radius {robot.FOOTPRINT_RADIUS} m) overlaps a wall")
 
     for i, obj in enumerate(sc.objects):
+        if 2.0 * obj.radius > robot.GRIPPER_MAX_OPENING:
+            raise ScenarioError(file, f"objects[{i}].radius",
+                                f"diameter {2 * obj.radius:.3f} m is too wide for the gripper "
+                                f"(stroke {robot.GRIPPER_MAX_OPENING} m)")
         _check_resting_volume(sc, file, f"objects[{i}].position", obj.position, obj.radius, "object")
 
     names = {o.name for o in sc.objects}

@@ -54,32 +54,49 @@ def braking_speed(distance: np.ndarray, accel: np.ndarray, dt: float) -> np.ndar
     return -accel * dt + np.sqrt((accel * dt) ** 2 + 2.0 * accel * d)
 
 
-def velocity_bounds(state: ArmState, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Allowed (lower, upper) joint speeds (7,) for the next step: velocity, acceleration and
-    braking-to-the-position-limit boxes intersected; where they do not meet, lower = upper."""
+class VelocityBounds(NamedTuple):
+    """Per-joint (7,) speed bounds for the next step, each (lower, upper) rad/s."""
+
+    velocity: tuple[np.ndarray, np.ndarray]
+    acceleration: tuple[np.ndarray, np.ndarray]
+    position: tuple[np.ndarray, np.ndarray]
+
+    def combined(self) -> tuple[np.ndarray, np.ndarray]:
+        """The intersection; where the boxes do not meet, lower = upper."""
+        upper = np.minimum.reduce([self.velocity[1], self.acceleration[1], self.position[1]])
+        lower = np.maximum.reduce([self.velocity[0], self.acceleration[0], self.position[0]])
+        return np.minimum(lower, upper), upper
+
+
+def velocity_bounds(state: ArmState, dt: float) -> VelocityBounds:
+    """Velocity, acceleration and braking-to-the-position-limit boxes for the next joint speeds."""
     q, qd = state.q, state.qd
     vmax, amax, qmax = kinematics.VELOCITY_LIMITS, kinematics.ACCEL_LIMITS, kinematics.JOINT_LIMITS
-    upper = np.minimum.reduce([vmax, qd + amax * dt, braking_speed(qmax - q, amax, dt)])
-    lower = np.maximum.reduce([-vmax, qd - amax * dt, -braking_speed(q + qmax, amax, dt)])
-    lower = np.minimum(lower, upper)
-    return lower, upper
+    return VelocityBounds(
+        velocity=(-vmax, vmax),
+        acceleration=(qd - amax * dt, qd + amax * dt),
+        position=(-braking_speed(q + qmax, amax, dt), braking_speed(qmax - q, amax, dt)),
+    )
 
 
 def step_arm(state: ArmState, qd_cmd, dt: float) -> tuple[ArmState, ArmLimitCounts]:
-    """Apply the commanded joint speeds (7,) rad/s for dt s; non-finite entries count as 0."""
+    """Apply the commanded joint speeds (7,) rad/s for dt s; non-finite entries count as 0.
+
+    A clipped joint is counted under the limit that bound it (the tightest box on that side).
+    """
     cmd = np.asarray(qd_cmd, dtype=float).reshape(kinematics.N_JOINTS)
     bad = ~np.isfinite(cmd)
     cmd = np.where(bad, 0.0, cmd)
-    vmax = kinematics.VELOCITY_LIMITS
-    lower, upper = velocity_bounds(state, dt)
+    bounds = velocity_bounds(state, dt)
+    lower, upper = bounds.combined()
     qd = np.clip(cmd, lower, upper)
     clipped = np.abs(qd - cmd) > 1e-12
-    vel_hit = clipped & (np.abs(cmd) > vmax)
-    acc_hit = clipped & ~vel_hit & (np.abs(cmd - state.qd) > kinematics.ACCEL_LIMITS * dt)
-    pos_hit = clipped & ~vel_hit & ~acc_hit
+    side = (cmd > qd).astype(int)  # 1: the upper bound bound it, 0: the lower
+    boxes = np.stack([np.where(side == 1, b[1], -b[0]) for b in bounds])  # (3, 7), the binding side
+    binding = np.argmin(boxes, axis=0)  # 0 velocity, 1 acceleration, 2 position
+    hits = [int((clipped & (binding == i)).sum()) for i in range(3)]
     q = np.clip(state.q + qd * dt, -kinematics.JOINT_LIMITS, kinematics.JOINT_LIMITS)
-    counts = ArmLimitCounts(int(vel_hit.sum()), int(acc_hit.sum()), int(pos_hit.sum()), int(bad.sum()))
-    return ArmState(q, qd), counts
+    return ArmState(q, qd), ArmLimitCounts(hits[0], hits[1], hits[2], int(bad.sum()))
 
 
 def link_points(frames: np.ndarray) -> np.ndarray:
