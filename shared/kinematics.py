@@ -100,6 +100,15 @@ def tool_pose_and_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
     return T, _jacobian_from_frames(frames, T[:3, 3])
 
 
+def frames_and_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
+    """All frames (9, 4, 4) (see :func:`joint_frames`) and the tool Jacobian (6, 7), one pass.
+
+    For callers that need other link points too (obstacle distances of the elbow and wrist).
+    """
+    frames = joint_frames(q)
+    return frames, _jacobian_from_frames(frames, frames[N_JOINTS + 1, :3, 3])
+
+
 def point_jacobian(frames: np.ndarray, link: int, point) -> np.ndarray:
     """Linear-velocity Jacobian (3, 7) of a point rigidly attached to frame ``link``.
 

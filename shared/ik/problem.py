@@ -36,7 +36,21 @@ def _as_finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams) -> IKProblem:
+class PointTask(NamedTuple):
+    """A soft secondary task ``weight ‖J q̇ − v‖²`` (e.g. push the elbow away from an obstacle).
+
+    Attributes:
+        J: linear Jacobian of a point (3, 7) [m/rad].
+        v: desired velocity of that point [m/s] (3,).
+        weight: relative to the tool task (dimensionless, ≥ 0).
+    """
+
+    J: np.ndarray
+    v: np.ndarray
+    weight: float
+
+
+def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams, point_tasks=()) -> IKProblem:
     """QP of the paper's ref. [23] IK (PROTOCOLS.md): min ‖W(J q̇ − ẋ)‖² + damping + posture, in a box.
 
     Objective, expanded to ½ q̇ᵀ H q̇ + cᵀ q̇ (constant dropped):
@@ -53,6 +67,7 @@ def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams) -> IKProblem:
         xdot: desired tool velocity screw [m/s, rad/s] (6,).
         h: control period [s], > 0.
         params: :class:`IKParams`.
+        point_tasks: optional :class:`PointTask` terms added as ``weight ‖J_p q̇ − v_p‖²``.
 
     Raises:
         IKInputError: a shape is wrong, a value not finite, or h ≤ 0.
@@ -74,6 +89,13 @@ def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams) -> IKProblem:
         N = nullspace_projector(J)
         H += params.posture_weight * N
         c -= params.posture_weight * N @ (params.posture_gain * (posture - q))
+    for task in point_tasks:
+        Jp = _as_finite("point task J", task.J, (3, 7))
+        vp = _as_finite("point task v", task.v, (3,))
+        if not (np.isfinite(task.weight) and task.weight >= 0.0):
+            raise IKInputError(f"point task weight must be finite and >= 0, got {task.weight}")
+        H += task.weight * (Jp.T @ Jp)
+        c -= task.weight * (Jp.T @ vp)
     box = velocity_box(q, qd_prev, h, params.joint_limits, params.velocity_limits, params.accel_limits)
     return IKProblem(H, c, box.lower, box.upper)
 

@@ -124,3 +124,18 @@ def test_unknown_solver_and_bad_params_are_refused():
         solve_problem(problem, "osqp")
     with pytest.raises(IKInputError, match="damping"):
         IKParams(damping=0.0)
+
+
+def test_point_task_moves_the_elbow_the_asked_way():
+    from shared.ik import PointTask
+    from shared.kinematics import joint_frames, point_jacobian
+
+    q = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0])
+    frames = joint_frames(q)
+    Je = point_jacobian(frames, 3, frames[3, :3, 3])
+    push = np.array([0.0, 0.05, 0.0])  # elbow sideways, tool held still
+    problem = build_ik(q, np.zeros(7), jacobian(q), np.zeros(6), H_PERIOD, PARAMS, [PointTask(Je, push, 0.5)])
+    qd = solve_problem(problem)
+    elbow_v = Je @ qd
+    assert elbow_v @ push > 0.5 * push @ push  # mostly does what the point task asks
+    assert np.linalg.norm(jacobian(q) @ qd) < 0.1 * np.linalg.norm(elbow_v)  # in the tool's null space

@@ -123,3 +123,12 @@ def test_point_jacobian_of_the_elbow_ignores_later_joints():
 def test_wrong_shape_is_rejected():
     with pytest.raises(ValueError, match="shape"):
         tool_pose(np.zeros(6))
+
+
+def test_frames_and_jacobian_match_the_single_calls():
+    from shared.kinematics import frames_and_jacobian
+
+    q = np.random.default_rng(9).uniform(-1, 1, 7)
+    F, J = frames_and_jacobian(q)
+    np.testing.assert_array_equal(F, joint_frames(q))
+    np.testing.assert_array_equal(J, jacobian(q))
