@@ -7,7 +7,7 @@ Pipeline (docs/perception.md gives the numbers and why):
    darker scene keeps the marker).
 2. Morphological opening (removes isolated noise pixels), then closing (fills pinholes).
 3. Connected components; each with at least ``min_area`` pixels is a candidate and must pass
-   the shape tests: solidity (contour area / convex hull area) >= ``min_solidity`` and the
+   the shape tests: solidity (pixels / pixels of the filled convex hull) >= ``min_solidity`` and the
    aspect ratio of its minimum-area rectangle <= ``max_aspect``. A band seen from any
    distance is a convex, moderately elongated patch; lines, rings and ragged patches fail.
 4. The largest valid candidate is the marker; its area (pixel count) and centroid come from
@@ -99,16 +99,21 @@ class ShapeStats(NamedTuple):
 
 
 def shape_stats(component: np.ndarray) -> ShapeStats:
-    """Solidity and aspect of the single blob in a binary mask (uint8)."""
+    """Solidity and aspect of the blob in a binary mask (uint8, 0/1).
+
+    Solidity counts pixels against the pixels of the filled convex hull, so holes (a ring) and
+    concavities (an L) lower it, and a convex blob scores ~1 whatever its size.
+    """
     contours, _ = cv2.findContours(component, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    contour = max(contours, key=cv2.contourArea)
+    points = np.vstack(contours)
+    hull = np.zeros_like(component)
+    cv2.fillConvexPoly(hull, cv2.convexHull(points), 1)
+    hull_pixels = int(np.count_nonzero(hull))
+    solidity = float(np.count_nonzero(component)) / max(hull_pixels, 1)
     # Contours run through pixel centres; +1 px restores the pixels' own extent on each axis.
-    (_, _), (w, h), _ = cv2.minAreaRect(contour)
+    (_, _), (w, h), _ = cv2.minAreaRect(points)
     w, h = w + 1.0, h + 1.0
-    hull_area = cv2.contourArea(cv2.convexHull(contour))
-    area = cv2.contourArea(contour)
-    solidity = 1.0 if hull_area <= 0.0 else float(area / hull_area)
-    return ShapeStats(solidity, float(max(w, h) / min(w, h)))
+    return ShapeStats(min(solidity, 1.0), float(max(w, h) / min(w, h)))
 
 
 def detect_marker(image: np.ndarray, params: DetectorParams = DetectorParams()) -> Detection:
