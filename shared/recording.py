@@ -134,6 +134,11 @@ class RecordingWriter:
         self.messages_written += 1
         self.bytes_written += len(data)
 
+    @property
+    def keys(self) -> list[str]:
+        """Keys that have a channel so far, in order of first appearance."""
+        return list(self._channels)
+
     def flush(self) -> None:
         """Push finished chunks to the OS so a crash keeps them."""
         if not self._closed:
