@@ -1,0 +1,74 @@
+"""Upper level: Mobile, Manipulator Acquisition and Manipulator Retract (Eq. 1–2, 4–7).
+
+Behaviour order used by ``toplevel_competition``: ``MOBILE, ACQUISITION, RETRACT`` = 0, 1, 2.
+The weights themselves evolve by Eq. 3 (``shared.dynamics.competitive.integrate_competition``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from shared.dynamics.exceptions import ShapeError
+from shared.dynamics.params import TopLevelParams
+
+MOBILE, ACQUISITION, RETRACT = 0, 1, 2
+
+
+def mobile_advantage(d_tar: float, p: TopLevelParams) -> float:
+    """Eq. 4: alpha_mobile = tanh(k_alpha_mobile (d_tar - d_threshold_mobile))."""
+    return math.tanh(p.k_alpha_mobile * (d_tar - p.d_threshold_mobile))
+
+
+def acquisition_advantage(d_tar: float, p: TopLevelParams) -> float:
+    """Eq. 5: alpha_acquisition = -tanh(k_alpha_manip (d_tar - d_threshold_manip))."""
+    return -math.tanh(p.k_alpha_manip * (d_tar - p.d_threshold_manip))
+
+
+def retract_advantage(d_tar: float, p: TopLevelParams) -> float:
+    """Eq. 6: alpha_retract = -alpha_acquisition."""
+    return -acquisition_advantage(d_tar, p)
+
+
+def retract_mobile_interaction(q_cur, q_home, p: TopLevelParams) -> float:
+    """Eq. 7: gamma_retract,mobile = s/2 (1 + tanh(k_gamma (|q_cur - q_home| - epsilon_q))).
+
+    s = ``p.gamma_retract_scale`` (2 by default, 1 in the paper), see TopLevelParams.
+    """
+    dq = np.asarray(q_cur, dtype=float) - np.asarray(q_home, dtype=float)
+    return p.gamma_retract_scale * 0.5 * (1.0 + math.tanh(p.k_gamma_retract * (float(np.linalg.norm(dq)) - p.epsilon_q)))
+
+
+class TopLevelCompetition(NamedTuple):
+    """alpha (3,) in order MOBILE, ACQUISITION, RETRACT; gamma (3, 3), gamma[j, b] = j upon b."""
+
+    alpha: np.ndarray
+    gamma: np.ndarray
+
+
+def toplevel_competition(d_tar: float, q_cur, q_home, p: TopLevelParams) -> TopLevelCompetition:
+    """Advantages (Eq. 4–6) and interactions (Eq. 7; all others 0, Section II-A) of the upper level.
+
+    d_tar [m]: distance from the platform to its target; q_cur, q_home (7,) [rad].
+    """
+    alpha = np.array([mobile_advantage(d_tar, p), acquisition_advantage(d_tar, p), retract_advantage(d_tar, p)])
+    gamma = np.zeros((3, 3))
+    gamma[RETRACT, MOBILE] = retract_mobile_interaction(q_cur, q_home, p)
+    return TopLevelCompetition(alpha, gamma)
+
+
+def fuse_wheels(w_mobile: float, u_left: float, u_right: float) -> tuple[float, float]:
+    """Eq. 1: u_mobile = w_mobile (u_left, u_right). |w| is used: the sign of w carries no meaning."""
+    s = min(1.0, abs(w_mobile))
+    return s * u_left, s * u_right
+
+
+def fuse_joint_velocities(w_acquisition: float, qd_acquisition, w_retract: float, qd_retract) -> np.ndarray:
+    """Eq. 2: qd = w_acq qd_acq + w_retract qd_retract (|w|, clipped to 1), shape (7,)."""
+    qa = np.asarray(qd_acquisition, dtype=float)
+    qr = np.asarray(qd_retract, dtype=float)
+    if qa.shape != qr.shape:
+        raise ShapeError(f"joint velocities must have one shape, got {qa.shape} and {qr.shape}")
+    return min(1.0, abs(w_acquisition)) * qa + min(1.0, abs(w_retract)) * qr
