@@ -1,0 +1,122 @@
+"""Where the platform stands and where the tool goes, for a pick or a place. Pure geometry.
+
+Tool frame convention (shared/robot.py, sim/gripper.py): z is the approach
+direction, the fingers close along y. For an upright cylinder the approach is
+horizontal and the fingers close horizontally, so the tool x axis points down.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shared import robot
+from shared.scenario import Scenario
+
+# Horizontal distance from the platform origin to the grasp point. The shoulder is
+# ARM_MOUNT + 0.31 m up; at 0.62 m the wrist works well inside the LWR's reach and
+# the pre-grasp (PREGRASP_STANDOFF closer) is still comfortably ahead of the base.
+STAND_DISTANCE = 0.62  # m
+STAND_CLEARANCE = robot.FOOTPRINT_RADIUS + 0.08  # m, free space around a stand point
+STAND_CANDIDATES = 72  # directions tried around the target (every 5 degrees)
+STAND_DISTANCE_MAX = 0.80  # m, the farthest stand point tried (a wide place box needs more room)
+PLACE_DROP = 0.015  # m, the object is released this far above the place surface
+LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
+
+
+class NoStandPoint(ValueError):
+    """No point around a target is clear enough for the platform."""
+
+
+def clearance(sc: Scenario, p_xy: np.ndarray) -> float:
+    """Distance from a floor point to the nearest wall or static obstacle (m)."""
+    p = np.asarray(p_xy, dtype=float)
+    best = math.inf
+    segs = sc.segments()
+    if len(segs):
+        a, b = segs[:, 0, :], segs[:, 1, :]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0.0, 1.0)
+        d = np.linalg.norm(a + t[:, None] * ab - p, axis=1)
+        best = min(best, float(d.min()))
+    circles = sc.circles()
+    if len(circles):
+        d = np.linalg.norm(circles[:, :2] - p, axis=1) - circles[:, 2]
+        best = min(best, float(d.min()))
+    return best
+
+
+def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE) -> np.ndarray:
+    """The clear floor point nearest to ``from_xy`` at ``distance`` from the target.
+
+    When no direction is clear at ``distance``, farther rings are tried up to
+    STAND_DISTANCE_MAX. Raises NoStandPoint when every one is blocked.
+    """
+    target = np.asarray(target_xy, dtype=float)[:2]
+    start = np.asarray(from_xy, dtype=float)[:2]
+    for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.04):
+        best, best_cost = None, math.inf
+        for k in range(STAND_CANDIDATES):
+            a = 2.0 * math.pi * k / STAND_CANDIDATES
+            p = target + ring * np.array([math.cos(a), math.sin(a)])
+            if clearance(sc, p) < STAND_CLEARANCE:
+                continue
+            cost = float(np.linalg.norm(p - start))
+            if cost < best_cost:
+                best, best_cost = p, cost
+        if best is not None:
+            return best
+    raise NoStandPoint(f"no clear stand point within {STAND_DISTANCE_MAX} m of {target.tolist()}")
+
+
+def approach_frame(position, approach_xy) -> np.ndarray:
+    """Tool pose (4x4, world) at ``position`` approaching horizontally along ``approach_xy``."""
+    a = np.asarray(approach_xy, dtype=float)[:2]
+    n = float(np.linalg.norm(a))
+    a = np.array([1.0, 0.0]) if n < 1e-9 else a / n
+    z = np.array([a[0], a[1], 0.0])
+    x = np.array([0.0, 0.0, -1.0])
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = x, y, z
+    T[:3, 3] = position
+    return T
+
+
+def offset_along_approach(T: np.ndarray, distance: float) -> np.ndarray:
+    """The same pose moved ``distance`` along its own z (negative: backwards)."""
+    out = T.copy()
+    out[:3, 3] = T[:3, 3] + distance * T[:3, 2]
+    return out
+
+
+def lifted(T: np.ndarray, height: float = LIFT_HEIGHT) -> np.ndarray:
+    out = T.copy()
+    out[2, 3] += height
+    return out
+
+
+def grasp_pose(grasp_point, stand_xy) -> np.ndarray:
+    """Tool pose with the tool centre at the grasp point, approaching from the stand point."""
+    grasp_point = np.asarray(grasp_point, dtype=float)
+    return approach_frame(grasp_point, grasp_point[:2] - np.asarray(stand_xy, dtype=float)[:2])
+
+
+def pregrasp_pose(grasp: np.ndarray, standoff: float = robot.PREGRASP_STANDOFF) -> np.ndarray:
+    """The visual-servo start pose: ``standoff`` back from the grasp along the approach."""
+    return offset_along_approach(grasp, -standoff)
+
+
+def place_pose(place_xyz, grasp_height: float, stand_xy) -> np.ndarray:
+    """Tool pose that holds the object's base ``PLACE_DROP`` above the place point."""
+    p = np.asarray(place_xyz, dtype=float)
+    tool = p + np.array([0.0, 0.0, grasp_height + PLACE_DROP])
+    return approach_frame(tool, p[:2] - np.asarray(stand_xy, dtype=float)[:2])
+
+
+def pose_distance(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
+    """Translation (m) and rotation (rad) between two poses."""
+    dp = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
+    c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
+    return dp, math.acos(max(-1.0, min(1.0, c)))

@@ -1,0 +1,189 @@
+"""The run recorder: joins the streams of a run tick by tick and writes DESIGN §6 outputs.
+
+It listens (never commands): truth/state, truth/events, coord/weights,
+coord/plan, state/pose and the controllers' telemetry. Rows are assembled per
+simulator tick, so a lockstep run gives the same ``timeline.csv`` whatever the
+arrival order. ``finish`` writes metrics.json, timeline.csv, weights.png and
+trajectory.png.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from shared.kinematics import VELOCITY_LIMITS
+from shared.scenario import Scenario
+
+PLACE_TOLERANCE_M = 0.05  # DESIGN §6: placed within 5 cm
+TIMELINE_COLUMNS = [
+    "t", "w_mobile", "w_acquisition", "w_retract",
+    "platform_w_tar", "platform_w_obs", "arm_w_tar", "arm_w_obs",
+    "true_x", "true_y", "true_theta", "est_x", "est_y", "est_theta", "phase",
+]
+# Which message field fills which timeline column.
+SOURCES = {
+    "coord/weights": {"w_mobile": "w_mobile", "w_acquisition": "w_acquisition", "w_retract": "w_retract"},
+    "state/pose": {"est_x": "x", "est_y": "y", "est_theta": "theta"},
+    "coord/plan": {"phase": "phase"},
+    "truth/state": {"true_x": "x", "true_y": "y", "true_theta": "theta"},
+    "telemetry/platform_control/weights": {"platform_w_tar": "w_tar", "platform_w_obs": "w_obs"},
+    "telemetry/arm_control/weights": {"arm_w_tar": "w_tar", "arm_w_obs": "w_obs"},
+}
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class RunRecorder:
+    scenario: Scenario
+    rows: dict[int, dict] = field(default_factory=dict)
+    events: list[dict] = field(default_factory=list)
+    last_truth: dict | None = None
+    last_plan: dict | None = None
+    max_tick: int = -1
+    max_qd_ratio: float = 0.0
+    started_wall: float = field(default_factory=time.monotonic)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    KEYS = tuple(SOURCES) + ("truth/events",)
+
+    def on_message(self, key: str, msg: dict) -> None:
+        """Bus callback: store only (it runs on a zenoh thread)."""
+        with self._lock:
+            if key == "truth/events":
+                self.events.append(msg)
+                return
+            tick = msg.get("tick")
+            if tick is None:
+                return
+            row = self.rows.setdefault(tick, {})
+            for column, name in SOURCES.get(key, {}).items():
+                value = msg.get(name)
+                if value is not None:
+                    row[column] = value if isinstance(value, str) else float(value)
+            if key == "truth/state":
+                row["t"] = float(msg.get("t", msg["stamp"]))
+                self.last_truth = msg
+                self.max_tick = max(self.max_tick, tick)
+                qd = np.asarray(msg.get("qd", np.zeros(7)), dtype=float)
+                self.max_qd_ratio = max(self.max_qd_ratio, float(np.max(np.abs(qd) / VELOCITY_LIMITS)))
+                row["_platform_clearance"] = float(msg.get("platform_clearance", math.inf))
+                row["_arm_clearance"] = float(msg.get("arm_clearance", math.inf))
+            elif key == "coord/plan":
+                self.last_plan = msg
+
+    # -- results -------------------------------------------------------------
+    def timeline(self) -> list[dict]:
+        with self._lock:
+            ticks = sorted(self.rows)
+            out = []
+            for k in ticks:
+                row = self.rows[k]
+                if "t" not in row:
+                    continue
+                out.append({c: row.get(c, "" if c == "phase" else math.nan) for c in TIMELINE_COLUMNS} | {k2: v for k2, v in row.items() if k2.startswith("_")})
+            return out
+
+    def task_results(self) -> list[dict]:
+        truth = self.last_truth or {}
+        objects = truth.get("objects", {})
+        results = []
+        with self._lock:
+            events = list(self.events)
+        for task in self.scenario.tasks:
+            grasps = [e for e in events if e.get("kind") == "grasp" and e.get("object") == task.pick]
+            releases = [e for e in events if e.get("kind") == "release" and e.get("object") == task.pick]
+            final = objects.get(task.pick)
+            error = float(np.linalg.norm(np.asarray(final) - task.place)) if final is not None else math.inf
+            placed = bool(releases) and truth.get("holding") != task.pick and error <= PLACE_TOLERANCE_M
+            results.append({
+                "pick": task.pick,
+                "picked": bool(grasps),
+                "placed": placed,
+                "place_error_m": round(error, 4) if math.isfinite(error) else None,
+                "t_picked_s": grasps[0].get("t") if grasps else None,
+                "t_placed_s": releases[-1].get("t") if releases else None,
+            })
+        return results
+
+    def metrics(self, wall_time_s: float, ended_by: str) -> dict:
+        rows = self.timeline()
+        truth = self.last_truth or {}
+        tasks = self.task_results()
+        errors, heading = [], []
+        for r in rows:
+            if all(isinstance(r[c], float) and math.isfinite(r[c]) for c in ("true_x", "true_y", "est_x", "est_y")):
+                errors.append(math.hypot(r["true_x"] - r["est_x"], r["true_y"] - r["est_y"]))
+                heading.append(math.degrees(abs(wrap(r["true_theta"] - r["est_theta"]))))
+        collisions = [e for e in self.events if e.get("kind") == "collision"]
+        counters = truth.get("counters", {})
+        sim_time = rows[-1]["t"] if rows else 0.0
+        success = (
+            bool(tasks)
+            and all(t["placed"] for t in tasks)
+            and not collisions
+            and sim_time <= self.scenario.max_time
+            and ended_by == "done"
+        )
+        return {
+            "scenario": self.scenario.name,
+            "seed": self.scenario.seed,
+            "success": success,
+            "ended_by": ended_by,
+            "tasks": tasks,
+            "sim_time_s": round(sim_time, 3),
+            "wall_time_s": round(wall_time_s, 3),
+            "ticks": len(rows),
+            "collisions": len(collisions),
+            "collision_events": collisions[:20],
+            "min_platform_clearance_m": _finite_or_none(truth.get("min_platform_clearance")),
+            "min_arm_clearance_m": _finite_or_none(truth.get("min_arm_clearance")),
+            "localization": {
+                "rms_position_error_m": _rms(errors),
+                "max_position_error_m": round(max(errors), 4) if errors else None,
+                "rms_heading_error_deg": _rms(heading),
+            },
+            "limits": {
+                "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
+                "joint_limit_violations": int(counters.get("arm_position_clips", 0) + counters.get("arm_velocity_clips", 0)),
+                "sim_counters": counters,
+            },
+        }
+
+    def write(self, out: Path, wall_time_s: float, ended_by: str) -> dict:
+        from shared import figures
+
+        out.mkdir(parents=True, exist_ok=True)
+        metrics = self.metrics(wall_time_s, ended_by)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        rows = self.timeline()
+        with open(out / "timeline.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=TIMELINE_COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            for r in rows:
+                writer.writerow({c: (f"{r[c]:.6g}" if isinstance(r[c], float) else r[c]) for c in TIMELINE_COLUMNS})
+        clean = [{c: r[c] for c in TIMELINE_COLUMNS} for r in rows]
+        if clean:
+            figures.plot_weights(clean, out / "weights.png")
+            picks = [self.scenario.object(t.pick).position[:2] for t in self.scenario.tasks]
+            places = [t.place[:2] for t in self.scenario.tasks]
+            figures.plot_trajectory(self.scenario, clean, picks, places, out / "trajectory.png")
+        return metrics
+
+
+def _rms(values: list[float]) -> float | None:
+    return round(float(np.sqrt(np.mean(np.square(values)))), 4) if values else None
+
+
+def _finite_or_none(v):
+    return round(float(v), 4) if v is not None and math.isfinite(float(v)) else None

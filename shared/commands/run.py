@@ -1,0 +1,272 @@
+"""``mobman run``: the whole mission on one machine, every service its own process on loopback.
+
+It starts a router (listening on ``--listen``, printed so that ``mobman
+monitor`` or any Zenoh client can join), the controllers, then the simulator;
+shows progress; records the run (services/coordinator/recorder.py); and writes
+DESIGN §6 outputs. Exit code: 0 success, 1 a failed task (or a dead service,
+a timeout, an interruption), 2 bad input. No process is left behind, even on
+Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from shared.bus import DEFAULT_ENDPOINT, Bus, BusSettings
+from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+CONTROLLERS = ("localization", "perception", "platform_control", "arm_control", "coordinator")
+START_TIMEOUT_S = 60.0
+
+
+def _endpoint_port(endpoint: str) -> tuple[str, int]:
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto != "tcp" or not port.isdigit():
+        raise ValueError(f"--listen must be tcp/HOST:PORT, got {endpoint!r}")
+    return host.strip("[]"), int(port)
+
+
+def _port_free(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def _wait_port(host: str, port: int, timeout: float, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the router exited with code {proc.returncode}")
+        with socket.socket() as s:
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.05)
+    raise RuntimeError(f"the router does not listen on {host}:{port} after {timeout} s")
+
+
+class Processes:
+    """The run's child processes, each in its own process group, logs under OUT/logs."""
+
+    def __init__(self, log_dir: Path, env: dict):
+        self.log_dir = log_dir
+        self.env = env
+        self.children: dict[str, subprocess.Popen] = {}
+        self._logs = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "wb")
+        self._logs.append(log)
+        proc = subprocess.Popen(argv, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.children[name] = proc
+        return proc
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(n, p.returncode) for n, p in self.children.items() if p.poll() is not None]
+
+    def stop(self, names: list[str] | None = None, timeout: float = 5.0) -> None:
+        names = list(self.children) if names is None else names
+        for n in names:
+            p = self.children[n]
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for n in names:
+            p = self.children[n]
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(5)
+
+    def close(self) -> None:
+        self.stop()
+        for log in self._logs:
+            log.close()
+
+
+class Progress:
+    """One status line a second: sim time, phase, task, weights."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.last = 0.0
+
+    def show(self, rec, n_tasks: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.quiet or (not force and now - self.last < 1.0):
+            return
+        self.last = now
+        plan, truth = rec.last_plan or {}, rec.last_truth or {}
+        row = rec.rows.get(rec.max_tick, {})
+        task = plan.get("task")
+        task_s = f"{task + 1}/{n_tasks} {plan.get('task_name') or ''}" if task is not None else "-"
+        stop = " STOPPED(" + plan.get("stop_reason", "") + ")" if plan.get("stop") else ""
+        print(
+            f"t={truth.get('t', 0.0):7.2f}s  phase={plan.get('phase', '-'):9s} task={task_s:12s} "
+            f"w_mobile={row.get('w_mobile', float('nan')):5.2f} w_acq={row.get('w_acquisition', float('nan')):5.2f} "
+            f"w_retract={row.get('w_retract', float('nan')):5.2f}{stop}",
+            flush=True,
+        )
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario_path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
+    try:
+        scenario = load_scenario(scenario_path)
+        host, port = _endpoint_port(args.listen)
+    except (ScenarioError, ValueError) as exc:
+        print(f"mobman run: {exc}", file=sys.stderr)
+        return 2
+    if not _port_free(host, port):
+        print(f"mobman run: {args.listen} is in use (another run?); pick another with --listen", file=sys.stderr)
+        return 2
+    seed = scenario.seed if args.seed is None else args.seed
+    out = Path(args.out) if args.out else ROOT / "runs" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    robot = args.robot or os.environ.get("MOBMAN_ROBOT", "mm1")
+    mode = "realtime" if args.realtime else "lockstep"
+    env = dict(os.environ)
+    env.update(
+        PYTHONUNBUFFERED="1", MOBMAN_ROBOT=robot, ZENOH_MODE="client", ZENOH_CONNECT=args.listen,
+        MOBMAN_TIME_MODE=mode, MOBMAN_SCENARIO=str(scenario_path.resolve()), MOBMAN_SEED=str(seed),
+        MOBMAN_RATE=str(scenario.rate),
+    )
+    for k in ("ZENOH_LISTEN", "ZENOH_CONFIG"):
+        env.pop(k, None)
+
+    procs = Processes(out / "logs", env)
+    interrupted = threading.Event()
+
+    def on_signal(signum, _frame):
+        interrupted.set()
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    from services.coordinator.recorder import RunRecorder
+
+    recorder = RunRecorder(scenario)
+    ended_by = "interrupted"
+    wall0 = time.monotonic()
+    try:
+        router = procs.start("router", [sys.executable, "-m", "shared.commands.router", "--listen", args.listen, "--robot", robot])
+        _wait_port(host if host not in ("0.0.0.0", "") else "127.0.0.1", port, 15.0, router)
+        print(f"mobman run: scenario {scenario.name} (seed {seed}, {mode}); router on {args.listen}; outputs in {out}", flush=True)
+        with Bus(BusSettings(robot=robot, mode="client", connect=[args.listen]), name="run") as bus:
+            alive: set[str] = set()
+            bus.watch_liveliness("alive/*", lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
+            for key in RunRecorder.KEYS:
+                bus.subscribe(key, recorder.on_message)
+            for name in CONTROLLERS:
+                procs.start(name, [sys.executable, "-m", f"services.{name}"])
+            ended_by = _wait_for(lambda: all(n in alive for n in CONTROLLERS), procs, interrupted, START_TIMEOUT_S, "controllers")
+            if ended_by == "ok":
+                sim_args = [sys.executable, "-m", "sim", "--scenario", str(scenario_path), "--seed", str(seed)]
+                procs.start("sim", sim_args)
+                ended_by = _mission_loop(args, scenario, recorder, procs, interrupted, wall0)
+            procs.stop(["sim"])
+            time.sleep(0.3)  # let the last messages arrive
+    except RuntimeError as exc:
+        print(f"mobman run: {exc}", file=sys.stderr)
+        ended_by = "startup_failed"
+    finally:
+        procs.close()
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    wall = time.monotonic() - wall0
+    metrics = recorder.write(out, wall, ended_by)
+    _summary(metrics, out)
+    return 0 if metrics["success"] else 1
+
+
+def _wait_for(predicate, procs: Processes, interrupted, timeout: float, what: str) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if interrupted.is_set():
+            return "interrupted"
+        if predicate():
+            return "ok"
+        dead = procs.dead()
+        if dead:
+            name, code = dead[0]
+            print(f"mobman run: {name} exited with code {code} during start-up; see its log", file=sys.stderr)
+            return f"service_died:{name}"
+        time.sleep(0.05)
+    print(f"mobman run: {what} not alive after {timeout} s", file=sys.stderr)
+    return "startup_timeout"
+
+
+def _mission_loop(args, scenario, recorder, procs: Processes, interrupted, wall0: float) -> str:
+    progress = Progress(args.quiet)
+    max_wall = args.max_wall if args.max_wall else max(600.0, 10.0 * scenario.max_time)
+    while True:
+        if interrupted.is_set():
+            return "interrupted"
+        dead = procs.dead()
+        if dead:
+            name, code = dead[0]
+            print(f"mobman run: {name} died (exit code {code}); the supervisor stops the robot; ending the run", file=sys.stderr)
+            return f"service_died:{name}"
+        plan, truth = recorder.last_plan or {}, recorder.last_truth or {}
+        progress.show(recorder, len(scenario.tasks))
+        if plan.get("phase") == "done":
+            progress.show(recorder, len(scenario.tasks), force=True)
+            return "done"
+        if truth.get("t", 0.0) >= scenario.max_time:
+            print(f"mobman run: max_time {scenario.max_time} s reached", file=sys.stderr)
+            return "max_time"
+        if time.monotonic() - wall0 > max_wall:
+            print(f"mobman run: wall-clock limit {max_wall} s reached", file=sys.stderr)
+            return "wall_timeout"
+        time.sleep(0.05)
+
+
+def _summary(metrics: dict, out: Path) -> None:
+    tasks = ", ".join(
+        f"{t['pick']}: {'placed' if t['placed'] else ('picked' if t['picked'] else 'not picked')}"
+        + (f" ({t['place_error_m'] * 100:.1f} cm)" if t.get("place_error_m") is not None else "")
+        for t in metrics["tasks"]
+    )
+    loc = metrics["localization"]
+    print(
+        f"mobman run: {'SUCCESS' if metrics['success'] else 'FAILED'} ({metrics['ended_by']}) — {tasks}; "
+        f"sim {metrics['sim_time_s']:.1f} s in {metrics['wall_time_s']:.1f} s wall; collisions {metrics['collisions']}; "
+        f"localization rms {loc['rms_position_error_m']} m\nmobman run: outputs in {out}",
+        flush=True,
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", help="scenario file (default: the bundled reproduction of the paper's experiment)")
+    p.add_argument("--out", help="output folder (default runs/<scenario>-<time>)")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+    p.add_argument("--realtime", action="store_true", help="run on the wall clock instead of lockstep")
+    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--robot", help="robot name (default mm1, env MOBMAN_ROBOT)")
+    p.add_argument("--max-wall", type=float, help="give up after this many wall seconds")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help="run the mission: router, simulator and every service on loopback")
+    add_arguments(p)
+    p.set_defaults(func=run)
