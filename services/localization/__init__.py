@@ -1,0 +1,1 @@
+"""Localization service: EKF on wheel odometry and laser line features (paper §III-E)."""
