@@ -22,7 +22,7 @@ from services.kuka_fri.exceptions import BadDatagram
 
 COUNTER_NAMES = (
     "measurements", "answers", "bad_datagrams", "missing_frames", "late_datagrams",
-    "timeouts", "device_lost_events", "stale_command_cycles", "low_quality_cycles",
+    "timeouts", "device_lost_events", "stale_command_cycles", "low_quality_cycles", "socket_errors",
 )
 
 
@@ -85,8 +85,11 @@ class FriBridge:
         decision = decide_command(m, self._q_cmd, self.fresh_command(now))
         self._q_cmd = decision.joint_positions
         self._send_seq = (self._send_seq + 1) & 0xFFFF
-        self.sock.sendto(p.encode(p.build_answer(m, self._send_seq, decision.joint_positions)), sender)
-        self.counters["answers"] += 1
+        try:
+            self.sock.sendto(p.encode(p.build_answer(m, self._send_seq, decision.joint_positions)), sender)
+            self.counters["answers"] += 1
+        except OSError:
+            self.counters["socket_errors"] += 1
         if decision.reason == "cmd/arm stale":
             self.counters["stale_command_cycles"] += 1
         elif decision.reason == "quality below OK":
@@ -123,10 +126,12 @@ class FriBridge:
                 buf, sender = self.sock.recvfrom(2048)
             except socket.timeout:
                 buf = None
-            except OSError:
+            except OSError:  # e.g. ICMP port unreachable after the controller went away
                 if stop.is_set():
                     break
-                raise
+                self.counters["socket_errors"] += 1
+                stop.wait(0.01)
+                continue
             now = time.monotonic()
             if buf is not None:
                 self.handle_datagram(buf, sender, now)

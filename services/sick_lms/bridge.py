@@ -72,7 +72,7 @@ class LmsBridge:
 
     # --- health ---
     def health(self) -> dict:
-        return {**self.counters, "device_lost": self.device_lost, "streaming": self.streaming,
+        return {**self.counters, "device_lost": int(self.device_lost), "streaming": int(self.streaming),
                 "baud": self._ser.baudrate if self._ser else 0}
 
     # --- serial line ---

@@ -1,0 +1,3 @@
+from services.kuka_fri.service import main
+
+raise SystemExit(main())

@@ -1,0 +1,3 @@
+from services.segway_rmp.service import main
+
+raise SystemExit(main())

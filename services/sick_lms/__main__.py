@@ -1,0 +1,3 @@
+from services.sick_lms.service import main
+
+raise SystemExit(main())
