@@ -35,6 +35,7 @@ from shared.robot import CAMERA_HEIGHT, CAMERA_WIDTH, MARKER_BAND_HEIGHT, camera
 WALL_HEIGHT = 2.5  # m, walls are drawn this high; above them is the ceiling colour
 FLOOR_TILE = 0.5  # m, floor tile edge
 NEAR = 0.01  # m, near clipping plane (camera z)
+MARKER_SUPERSAMPLE = 4  # the marker band is filled on a 4x finer grid: unbiased pixel area
 NOISE_SIGMA = 3.0  # grey levels, pixel noise (a Fire-i at indoor gain is about this noisy)
 BLUR_SIGMA = 0.6  # px, optics and Bayer interpolation
 LIGHT_DIR = np.array([0.3, -0.4, 0.87]) / np.linalg.norm([0.3, -0.4, 0.87])  # towards the light
@@ -103,8 +104,14 @@ class _Frame:
     def to_camera(self, pts_world: np.ndarray) -> np.ndarray:
         return pts_world @ self.T_inv[:3, :3].T + self.T_inv[:3, 3]
 
-    def polygon_mask(self, pts_world: np.ndarray):
-        """(bbox slices, boolean mask) of a world polygon's projection, clipped at NEAR; None if unseen."""
+    def polygon_mask(self, pts_world: np.ndarray, supersample: int = 1):
+        """(bbox slices, boolean mask, outline) of a world polygon's projection, clipped at NEAR.
+
+        None if unseen. ``fillPoly`` keeps every pixel its edges touch, which adds about half a
+        pixel all around; with ``supersample`` s > 1 the polygon is filled on an s-times finer
+        grid and a pixel is kept when at least half of it is covered, so the pixel count matches
+        the true projected area (used for the marker, whose area the servo measures).
+        """
         cam = _clip_near(self.to_camera(pts_world))
         if len(cam) < 3:
             return None
@@ -115,10 +122,18 @@ class _Frame:
         v1 = min(int(math.ceil(uv[:, 1].max())) + 2, self.model.height)
         if u0 >= u1 or v0 >= v1:
             return None
-        mask = np.zeros((v1 - v0, u1 - u0), dtype=np.uint8)
         local = np.round((uv - [u0, v0]) * 16.0).astype(np.int32)
-        cv2.fillPoly(mask, [local], 1, lineType=cv2.LINE_8, shift=4)
-        return (slice(v0, v1), slice(u0, u1)), mask.astype(bool), local
+        region = (slice(v0, v1), slice(u0, u1))
+        if supersample <= 1:
+            mask = np.zeros((v1 - v0, u1 - u0), dtype=np.uint8)
+            cv2.fillPoly(mask, [local], 1, lineType=cv2.LINE_8, shift=4)
+            return region, mask.astype(bool), local
+        fine = np.zeros(((v1 - v0) * supersample, (u1 - u0) * supersample), dtype=np.uint8)
+        # Fine pixel j is centred at coarse coordinate (j + 0.5) / s - 0.5 (the INTER_AREA grid).
+        fine_pts = np.round(((uv - [u0, v0] + 0.5) * supersample - 0.5) * 16.0).astype(np.int32)
+        cv2.fillPoly(fine, [fine_pts], 255, lineType=cv2.LINE_8, shift=4)
+        coverage = cv2.resize(fine, (u1 - u0, v1 - v0), interpolation=cv2.INTER_AREA)
+        return region, coverage >= 128, local
 
     def draw(self, region, mask: np.ndarray, depth: np.ndarray, colour: np.ndarray) -> None:
         """Write colour (mask pixels, 3) where depth is positive and nearer than the z-buffer."""
@@ -238,12 +253,13 @@ def _draw_box(frame: _Frame, obstacle) -> None:
         frame.draw(region, edge.astype(bool), depth - 1e-4, np.asarray(BOX_EDGE_BGR, dtype=np.float32))
 
 
-def _draw_cylinder_band(frame: _Frame, axis_xy, radius: float, z_low: float, z_high: float, colour) -> None:
+def _draw_cylinder_band(frame: _Frame, axis_xy, radius: float, z_low: float, z_high: float, colour,
+                        supersample: int = 1) -> None:
     """The visible part of a vertical cylinder between two heights, shaded by its surface normal."""
     if z_high <= z_low:
         return
     outline = visible_band_outline(axis_xy, radius, z_low, z_high, frame.eye)
-    filled = frame.polygon_mask(outline)
+    filled = frame.polygon_mask(outline, supersample)
     if filled is None:
         return
     region, mask, _ = filled
@@ -289,7 +305,8 @@ def _draw_object(frame: _Frame, base: np.ndarray, radius: float, height: float) 
     band_low, band_high = centre_z - MARKER_BAND_HEIGHT / 2.0, centre_z + MARKER_BAND_HEIGHT / 2.0
     top = base[2] + height
     _draw_cylinder_band(frame, axis_xy, radius, base[2], max(band_low, base[2]), OBJECT_BODY_BGR)
-    _draw_cylinder_band(frame, axis_xy, radius, max(band_low, base[2]), min(band_high, top), MARKER_BGR)
+    _draw_cylinder_band(frame, axis_xy, radius, max(band_low, base[2]), min(band_high, top), MARKER_BGR,
+                        supersample=MARKER_SUPERSAMPLE)
     _draw_cylinder_band(frame, axis_xy, radius, min(band_high, top), top, OBJECT_BODY_BGR)
     _draw_cap(frame, axis_xy, radius, top, OBJECT_CAP_BGR)
 

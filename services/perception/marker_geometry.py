@@ -118,12 +118,14 @@ def projected_marker(K, T_world_camera, base, radius: float, height: float) -> I
 def pregrasp_tool_pose(centre, approach_yaw: float, standoff: float = PREGRASP_STANDOFF) -> np.ndarray:
     """World pose (4, 4) of the tool at the pre-grasp pose for a marker centre (3,).
 
-    Tool z (approach) horizontal along approach_yaw [rad], tool y straight down, so the camera
-    image is upright (u to the right of the approach, v down); the tool point sits ``standoff``
-    [m] before the centre. Moving the tool ``standoff`` along its z reaches the grasp point.
+    The convention of the gripper and the coordinator (sim/gripper.py,
+    services/coordinator/grasping.py): tool z (approach) horizontal along approach_yaw [rad],
+    tool x straight down, the fingers closing along tool y = z x x. The camera image is then
+    turned a quarter: u points down, v to the left of the approach. The tool point sits
+    ``standoff`` [m] before the centre; moving the tool ``standoff`` along its z reaches it.
     """
     z_axis = np.array([math.cos(approach_yaw), math.sin(approach_yaw), 0.0])
-    y_axis = np.array([0.0, 0.0, -1.0])
-    x_axis = np.cross(y_axis, z_axis)
+    x_axis = np.array([0.0, 0.0, -1.0])
+    y_axis = np.cross(z_axis, x_axis)
     R = np.column_stack([x_axis, y_axis, z_axis])
     return transform(R, np.asarray(centre, dtype=float) - standoff * z_axis)

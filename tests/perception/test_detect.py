@@ -20,7 +20,11 @@ CENTRE = marker_centre(BOTTLE.position, BOTTLE.height)
 
 
 def camera_at(standoff: float, lateral: float = 0.0, vertical: float = 0.0, yaw: float = 0.0) -> np.ndarray:
-    """Camera pose with the tool at a pre-grasp-like pose displaced from the bottle's marker."""
+    """Camera pose with the tool at a pre-grasp-like pose displaced from the bottle's marker.
+
+    Tool x points down and the image u along it, so moving the tool up (vertical > 0) moves the
+    marker towards larger u; moving it left (lateral > 0, world +y) moves the marker to smaller v.
+    """
     return pregrasp_tool_pose(CENTRE + [0.0, lateral, vertical], yaw, standoff) @ camera_in_tool()
 
 
@@ -96,18 +100,18 @@ def test_too_dark_is_rejected_not_guessed():
 
 
 def test_marker_cut_by_the_border_is_flagged_and_on_the_right_side():
-    # The bottle 12 cm to the left at 22 cm: half the band sticks out of the left image edge.
-    T = camera_at(0.10, lateral=-0.12)
+    # Tool 9 cm to the left of the bottle at 22 cm: the band sticks out of the top edge (v = 0).
+    T = camera_at(0.10, lateral=0.09)
     expected = projected_marker(K, T, BOTTLE.position, BOTTLE.radius, BOTTLE.height)
-    assert expected.u < 45  # the full band (about 90 px wide) would reach past u = 0
+    assert expected.v < 10  # the whole band (about 75 px across) would reach past v = 0
     found = detect_marker(render(T))
     assert found.visible and found.touches_border
-    assert found.u < 40 and abs(found.v - expected.v) < 1.0
-    assert found.area < expected.area
+    assert found.v < 30 and abs(found.u - expected.u) < 1.0
+    assert found.area < 0.7 * expected.area
 
 
 def test_marker_mostly_outside_is_rejected_as_a_sliver():
-    T = camera_at(0.10, lateral=0.15)  # about 12 pixel columns of the band remain on the right
+    T = camera_at(0.10, lateral=-0.12)  # about 8 pixel rows of the band remain at the bottom
     found = detect_marker(render(T))
     assert not found.visible
 

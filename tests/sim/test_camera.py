@@ -123,7 +123,8 @@ def test_object_positions_override_scenario_positions():
     moved = bottle.position + np.array([0.0, -0.04, 0.0])
     found = detect_marker(render_camera(sc, {"bottle": moved}, T, None))
     expected = projected_marker(camera_matrix(), T, moved, bottle.radius, bottle.height)
-    assert abs(found.u - expected.u) < 0.5 and found.u > CAMERA_WIDTH / 2 + 20  # moved right in the image
+    # 4 cm to the right of the approach: image v shrinks (v points left, see pregrasp_tool_pose).
+    assert abs(found.v - expected.v) < 0.5 and found.v < CAMERA_HEIGHT / 2 - 20
 
 
 def test_table_hides_a_marker_behind_it(tmp_path):
