@@ -1,0 +1,129 @@
+"""Task sequencing and grasp geometry of the coordinator (pure, no network)."""
+
+import numpy as np
+import pytest
+
+from shared import robot
+from shared.scenario import DEFAULT_SCENARIO, load_scenario
+from services.coordinator import grasping, mission as m
+from services.coordinator.mission import Mission, Observation
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(DEFAULT_SCENARIO)
+
+
+def obs(t, tool, holding=None, opening=robot.GRIPPER_MAX_OPENING, visible=False, aligned=False, w_acq=1.0, pose=(3.0, 3.0, 0.0)):
+    return Observation(t, np.array(pose), tool, opening, holding, visible, aligned, w_acq)
+
+
+def test_stand_point_is_clear_and_at_the_reach_distance(scenario):
+    obj = scenario.objects[0]
+    p = grasping.stand_point(scenario, obj.position[:2], scenario.robot.start[:2])
+    assert grasping.clearance(scenario, p) >= grasping.STAND_CLEARANCE
+    assert np.linalg.norm(p - obj.position[:2]) == pytest.approx(grasping.STAND_DISTANCE, abs=0.05)
+    # the robot starts left of the table: it stands on the left side
+    assert p[0] < obj.position[0]
+
+
+def test_stand_point_for_the_place_box_moves_out_to_a_clear_ring(scenario):
+    place = scenario.tasks[0].place
+    p = grasping.stand_point(scenario, place[:2], (5.0, 2.0))
+    assert grasping.clearance(scenario, p) >= grasping.STAND_CLEARANCE
+    assert np.linalg.norm(p - place[:2]) <= grasping.STAND_DISTANCE_MAX + 1e-9
+
+
+def test_grasp_frame_approaches_horizontally_with_horizontal_fingers():
+    T = grasping.grasp_pose([3.7, 3.0, 0.875], [3.08, 3.0])
+    R = T[:3, :3]
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.linalg.det(R) == pytest.approx(1.0)
+    assert np.allclose(T[:3, 2], [1.0, 0.0, 0.0])  # approach towards the object
+    assert abs(T[2, 1]) < 1e-12  # fingers (tool y) close horizontally
+    pre = grasping.pregrasp_pose(T)
+    assert np.allclose(pre[:3, 3], [3.7 - robot.PREGRASP_STANDOFF, 3.0, 0.875])
+
+
+def test_place_pose_holds_the_object_just_above_the_place(scenario):
+    T = grasping.place_pose([7.0, 1.5, 0.40], 0.125, [6.3, 1.5])
+    assert T[2, 3] == pytest.approx(0.40 + 0.125 + grasping.PLACE_DROP)
+
+
+def run_to(mis, phase, t, tool, **kw):
+    plan = mis.update(obs(t, tool, **kw))
+    assert plan.phase == phase, (plan.phase, phase)
+    return plan
+
+
+def test_a_whole_task_goes_through_every_phase(scenario):
+    mis = Mission(scenario)
+    far = np.eye(4)
+    plan = run_to(mis, "approach", 0.0, far)
+    assert plan.target_present and plan.platform_target is not None and not plan.visual_servo
+    pre = plan.tool_target
+    plan = run_to(mis, "servo", 1.0, pre, visible=True)
+    assert plan.visual_servo
+    run_to(mis, "servo", 1.1, pre, visible=True, aligned=True)
+    plan = run_to(mis, "reach", 1.7, pre, visible=True, aligned=True)
+    reach = plan.tool_target
+    assert np.linalg.norm(reach[:3, 3] - pre[:3, 3]) == pytest.approx(robot.PREGRASP_STANDOFF)
+    plan = run_to(mis, "close", 2.0, reach)
+    assert plan.gripper_close
+    plan = run_to(mis, "lift", 2.5, reach, holding="bottle", opening=0.06)
+    assert mis.records[0].picked and mis.records[0].t_picked_s == 2.5
+    plan = run_to(mis, "transport", 3.0, plan.tool_target, holding="bottle")
+    place_stand, place = plan.platform_target, plan.tool_target
+    assert place_stand[0] > 5.0 and plan.gripper_close
+    run_to(mis, "transport", 4.0, np.eye(4), holding="bottle")
+    plan = run_to(mis, "release", 5.0, place, holding="bottle")
+    assert not plan.gripper_close
+    run_to(mis, "withdraw", 6.0, place, holding=None, opening=robot.GRIPPER_MAX_OPENING)
+    assert mis.records[0].placed
+    plan = run_to(mis, "done", 10.5, place)
+    assert not plan.target_present and mis.finished
+
+
+def test_marker_never_seen_is_retried_then_the_task_fails(scenario):
+    mis = Mission(scenario)
+    pre = mis.update(obs(0.0, np.eye(4))).tool_target
+    t = 1.0
+    for attempt in range(m.MAX_RETRIES + 1):
+        mis.update(obs(t, pre))
+        t += m.MARKER_UNSEEN_S + 0.1
+        plan = mis.update(obs(t, pre))
+        pre = plan.tool_target if plan.tool_target is not None else pre
+        t += 0.1
+    assert mis.finished
+    assert mis.records[0].failed == "marker never seen" and mis.records[0].retries == m.MAX_RETRIES + 1
+
+
+def test_a_grasp_that_does_not_hold_is_retried(scenario):
+    mis = Mission(scenario)
+    pre = mis.update(obs(0.0, np.eye(4))).tool_target
+    mis.update(obs(1.0, pre, visible=True))
+    mis.update(obs(1.1, pre, visible=True, aligned=True))
+    reach = mis.update(obs(1.7, pre, visible=True, aligned=True)).tool_target
+    mis.update(obs(2.0, reach))
+    assert mis.phase == "close"
+    plan = mis.update(obs(2.0 + m.CLOSE_TIMEOUT_S + 0.1, reach, holding=None, opening=0.0))
+    assert plan.phase == "approach" and not plan.gripper_close and mis.records[0].retries == 1
+
+
+def test_the_arm_must_be_acquiring_before_the_servo_starts(scenario):
+    mis = Mission(scenario)
+    pre = mis.update(obs(0.0, np.eye(4))).tool_target
+    assert mis.update(obs(1.0, pre, visible=True, w_acq=0.2)).phase == "approach"
+
+
+def test_dropping_the_object_in_transport_fails_the_task(scenario):
+    mis = Mission(scenario)
+    pre = mis.update(obs(0.0, np.eye(4))).tool_target
+    mis.update(obs(1.0, pre, visible=True))
+    mis.update(obs(1.1, pre, visible=True, aligned=True))
+    reach = mis.update(obs(1.7, pre, visible=True, aligned=True)).tool_target
+    mis.update(obs(2.0, reach))
+    lift = mis.update(obs(2.1, reach, holding="bottle")).tool_target
+    mis.update(obs(2.2, lift, holding="bottle"))
+    assert mis.phase == "transport"
+    mis.update(obs(3.0, lift, holding=None))
+    assert mis.finished and mis.records[0].failed == "object dropped during transport"
