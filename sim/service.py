@@ -17,7 +17,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import zenoh
 
+from shared import codec, messages
 from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, Settings, build_parser, settings_from_args, setup_logging
 from shared.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
@@ -27,6 +29,9 @@ from sim.world import Commands, World
 log = logging.getLogger("mobman.sim")
 
 COMMAND_KEYS = ("cmd/wheels", "cmd/arm", "cmd/gripper")
+# Ground truth feeds metrics.json: a lost message is a wrong metric. The bus publishes keys outside
+# the control prefixes with congestion control DROP, so the sim declares these itself with BLOCK.
+RELIABLE_KEYS = ("truth/state", "truth/events")
 
 
 def add_arguments(parser) -> None:
@@ -146,7 +151,7 @@ class Simulator:
         self.command_timeouts = {k: 0 for k in COMMAND_KEYS}
         self._render = None
         self._camera_warned = False
-        self.step_times: list[float] = []
+        self._reliable: dict[str, zenoh.Publisher] = {}
 
     def health_extra(self) -> dict:
         return {"tick": self.world.tick, "sim_time_s": self.world.t,
@@ -155,10 +160,35 @@ class Simulator:
 
     # --- publishing -----------------------------------------------------------------------------
     def _publish(self, key: str, msg: dict) -> None:
+        bus = self.node.bus
         try:
-            self.node.bus.publish(key, msg, stamp=self.world.t, tick=self.world.tick)
+            if key in RELIABLE_KEYS:
+                self._publish_reliable(key, msg)
+            else:
+                bus.publish(key, msg, stamp=self.world.t, tick=self.world.tick)
         except MessageError as exc:  # a model bug must not stop the sim; count and go on
-            self.node.bus.drops.drop("invalid_output", str(exc), key)
+            bus.drops.drop("invalid_output", str(exc), key)
+
+    def _publish_reliable(self, key: str, msg: dict) -> None:
+        """Like Bus.publish (header, validation) but on a publisher that blocks instead of dropping."""
+        bus = self.node.bus
+        pub = self._reliable.get(key)
+        if pub is None:
+            pub = bus.session.declare_publisher(bus.key(key), congestion_control=zenoh.CongestionControl.BLOCK,
+                                                express=True)
+            self._reliable[key] = pub
+        out = {**msg, "stamp": self.world.t, "tick": self.world.tick, "seq": bus.next_seq(key)}
+        payload = codec.encode(out)
+        messages.validate(key, codec.decode(payload))
+        pub.put(payload, attachment=bus.name.encode())
+
+    def close(self) -> None:
+        for pub in self._reliable.values():
+            try:
+                pub.undeclare()
+            except zenoh.ZError:
+                pass  # gone with the session
+        self._reliable.clear()
 
     def _camera_renderer(self):
         if self._render is None:
@@ -276,5 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     with Node(settings, health_extra=lambda: holder["sim"].health_extra() if "sim" in holder else {}) as node:
         simulator = Simulator(settings, sim, node)
         holder["sim"] = simulator
-        simulator.run()
+        try:
+            simulator.run()
+        finally:
+            simulator.close()
     return 0
