@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from shared.exceptions import MobmanError
+from shared.exceptions import SettingsError as SharedSettingsError
 
-class LocalizationError(Exception):
+
+class LocalizationError(MobmanError):
     """Base class of every localization error."""
 
 
@@ -15,5 +18,5 @@ class ScanError(LocalizationError):
     """A scan that cannot be used: what was expected and what came."""
 
 
-class SettingsError(LocalizationError):
+class SettingsError(LocalizationError, SharedSettingsError):
     """A command-line setting out of range or malformed (e.g. --initial-pose)."""

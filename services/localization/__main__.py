@@ -1,0 +1,5 @@
+from shared.runtime import main_for
+
+from services.localization.service import Localization
+
+raise SystemExit(main_for(Localization))

@@ -1,0 +1,158 @@
+"""The localization service: the shell around ``localize_step`` (paper §III-E).
+
+Inputs: sensor/odom, sensor/scan (lockstep: both of tick k). Outputs every step:
+state/pose (x, y, theta, cov 3×3, lines_matched, tracking), telemetry/localization/lines
+(per map line: gate counts, gate size, innovation, Mahalanobis distance, outcome) and
+telemetry/localization/filter (standard deviations, odometry status, scans without a match).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from shared.runtime import Input, Service, StepContext
+from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+from .exceptions import LocalizationError, ScanError, SettingsError
+from .lines import map_lines_from_segments
+from .localizer import (
+    LocalizerParams,
+    LocalizerState,
+    OdomReading,
+    ScanReading,
+    StepReport,
+    initial_state,
+    localize_step,
+)
+
+log = logging.getLogger("mobman.localization")
+
+DEFAULT_INITIAL_STD = "0.2,0.2,5"  # m, m, deg: the start pose is known to about a hand's width
+
+
+def parse_triple(text: str, what: str) -> np.ndarray:
+    """Three comma-separated finite numbers, e.g. "1.0,3.0,0.0". Raises SettingsError."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError as exc:
+        raise SettingsError(f"{what} {text!r}: expected three comma-separated numbers") from exc
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise SettingsError(f"{what} {text!r}: expected three comma-separated finite numbers")
+    return values
+
+
+class Localization(Service):
+    """EKF pose tracking on odometry and the map's dominating lines (paper §III-E)."""
+
+    name = "localization"
+    inputs = {"sensor/odom": Input(), "sensor/scan": Input()}
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario TOML: its walls are the map")
+        parser.add_argument("--initial-pose", default=None, help="x,y,theta (m, m, rad); default: the scenario's robot.start")
+        parser.add_argument("--initial-std", default=DEFAULT_INITIAL_STD,
+                            help=f"standard deviations of the initial pose: x,y,theta (m, m, deg; default {DEFAULT_INITIAL_STD})")
+        parser.add_argument("--lost-after-scans", type=int, default=LocalizerParams.lost_after_scans,
+                            help="scans in a row without a matched line before tracking is declared lost")
+
+    def __init__(self, settings):
+        super().__init__(settings)
+        args = settings.args
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as exc:
+            raise SettingsError(str(exc)) from exc
+        self.lines = map_lines_from_segments(np.array([[w.start, w.end] for w in scenario.walls]).reshape(-1, 2, 2))
+        pose = parse_triple(args.initial_pose, "--initial-pose") if args.initial_pose else scenario.robot.start
+        std = parse_triple(args.initial_std, "--initial-std")
+        std[2] = math.radians(std[2])
+        if args.lost_after_scans < 1:
+            raise SettingsError(f"--lost-after-scans {args.lost_after_scans}: expected >= 1")
+        self.params = LocalizerParams(lost_after_scans=args.lost_after_scans)
+        self.state: LocalizerState = initial_state(pose, std)
+        self.last_scan_seq: int | None = None
+        self.last_odom_stamp: float | None = None
+        self.last_report: StepReport | None = None
+        self.dropped: dict[str, int] = {}
+        log.info("map: %d lines from %s; initial pose %s std %s", len(self.lines), args.scenario, pose, std)
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def _odom(self, ctx: StepContext) -> OdomReading | None:
+        msg = ctx.inputs["sensor/odom"]
+        if msg is None or not ctx.fresh("sensor/odom"):
+            return None
+        stamp = float(msg["stamp"])
+        dt = stamp - self.last_odom_stamp if self.last_odom_stamp is not None else ctx.dt
+        self.last_odom_stamp = stamp
+        if not 0.0 < dt < 1.0:  # a restart or a gap: the speed fallback uses the control period
+            dt = ctx.dt
+        return OdomReading(np.array([msg["dist_left"], msg["dist_right"]]), np.array([msg["v_left"], msg["v_right"]]), dt)
+
+    def _scan(self, ctx: StepContext) -> ScanReading | None:
+        msg = ctx.inputs["sensor/scan"]
+        if msg is None or not ctx.fresh("sensor/scan"):
+            return None
+        if msg.get("seq") == self.last_scan_seq:  # realtime: the same scan twice would count its information twice
+            return None
+        self.last_scan_seq = msg.get("seq")
+        return ScanReading(np.asarray(msg["ranges"], dtype=float), float(msg["angle_min"]),
+                           float(msg["angle_increment"]), float(msg["range_max"]))
+
+    def step(self, ctx: StepContext) -> dict[str, dict]:
+        odom, scan = self._odom(ctx), self._scan(ctx)
+        if odom is None:
+            self._drop("odom_missing")
+        try:
+            self.state, report = localize_step(self.state, odom, scan, self.lines, self.params)
+        except ScanError as exc:
+            self._drop("bad_scan")
+            log.warning("scan dropped: %s", exc)
+            self.state, report = localize_step(self.state, odom, None, self.lines, self.params)
+        except (LocalizationError, np.linalg.LinAlgError) as exc:
+            # keep the previous estimate rather than publish a broken one
+            self._drop("step_error")
+            log.warning("localization step failed, estimate held: %s", exc)
+            report = StepReport("held", 0, [], False)
+        self.last_report = report
+        return self.outputs(report)
+
+    def outputs(self, report: StepReport) -> dict[str, dict]:
+        st = self.state
+        pose = {"x": float(st.mean[0]), "y": float(st.mean[1]), "theta": float(st.mean[2]), "cov": st.cov,
+                "lines_matched": int(report.lines_matched), "tracking": bool(report.tracking)}
+        lines = [
+            {
+                "index": lr.index,
+                "result": lr.reason,
+                "wide_count": lr.wide_count,
+                "narrow_count": lr.narrow_count,
+                "wide_gate_m": float(lr.wide_gate),
+                "innovation": [] if lr.innovation is None else [float(v) for v in lr.innovation],
+                "mahalanobis2": -1.0 if lr.mahalanobis2 is None else float(lr.mahalanobis2),
+            }
+            for lr in report.lines
+        ]
+        std = np.sqrt(np.maximum(np.diag(st.cov), 0.0))
+        filt = {
+            "std_x": float(std[0]), "std_y": float(std[1]), "std_theta": float(std[2]),
+            "odom_status": report.odom_status, "scans_without_match": int(st.scans_without_match),
+            "inflated": bool(report.inflated), "narrow_gate_m": float(self.params.extraction.narrow_width),
+        }
+        return {"state/pose": pose, "telemetry/localization/lines": {"lines": lines},
+                "telemetry/localization/filter": filt}
+
+    def health_extra(self) -> dict:
+        rep = self.last_report
+        return {
+            "tracking": bool(self.state.tracking),
+            "lines_matched": 0 if rep is None else int(rep.lines_matched),
+            "scans_without_match": int(self.state.scans_without_match),
+            "filter_counters": dict(self.state.counters),
+            "input_drops": dict(self.dropped),
+        }

@@ -1,0 +1,99 @@
+"""The localization service with the simulator, over real Zenoh sessions on loopback (lockstep)."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from shared.robot import WHEEL_DIAMETER, WHEELBASE
+from tests.conftest import wait_until
+
+pytestmark = pytest.mark.integration
+
+TICKS = 120
+
+
+class TickLog:
+    """Latest clock tick and messages by tick; the callbacks only store."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.clock_tick = -1
+        self.pose: dict[int, dict] = {}
+        self.truth: dict[int, dict] = {}
+        self.health: dict = {}
+
+    def on_clock(self, _key, msg):
+        with self.lock:
+            self.clock_tick = max(self.clock_tick, msg["tick"])
+
+    def on_pose(self, _key, msg):
+        with self.lock:
+            self.pose[msg["tick"]] = msg
+
+    def on_truth(self, _key, msg):
+        with self.lock:
+            self.truth[msg["tick"]] = msg
+
+    def on_health(self, _key, msg):
+        with self.lock:
+            self.health = msg
+
+
+def wheel_command(v: float, omega: float) -> dict:
+    """Eq. 9–12: wheel revolutions per second for speed v (m/s) and turn rate omega (rad/s)."""
+    delta = omega * WHEELBASE / (WHEEL_DIAMETER * math.pi)
+    base = v / (math.pi * WHEEL_DIAMETER)
+    return {"u_left": base - delta / 2.0, "u_right": base + delta / 2.0}
+
+
+def test_tracks_the_simulated_platform(bus, launch):
+    log = TickLog()
+    bus.subscribe("clock", log.on_clock)
+    bus.subscribe("state/pose", log.on_pose)
+    bus.subscribe("truth/state", log.on_truth)
+    bus.subscribe("health/localization", log.on_health)
+    loc = launch("services.localization", "--time-mode", "lockstep", "--initial-std", "0.05,0.05,2")
+    sim = launch("sim", "--time-mode", "lockstep", "--max-ticks", str(TICKS), "--camera-every", "0",
+                 "--command-timeout", "1.0", "--wait-for", "localization")
+    # Play the controllers: drive forward while turning gently, one command set per tick.
+    sent = -1
+    deadline = time.monotonic() + 120.0
+    while sent < TICKS - 1 and time.monotonic() < deadline:
+        with log.lock:
+            tick = log.clock_tick
+        if tick > sent:
+            stamp = tick * 0.05
+            bus.publish("cmd/wheels", wheel_command(0.4, 0.3), stamp=stamp, tick=tick)
+            bus.publish("cmd/arm", {"qd": np.zeros(7)}, stamp=stamp, tick=tick)
+            bus.publish("cmd/gripper", {"close": False}, stamp=stamp, tick=tick)
+            sent = tick
+        else:
+            time.sleep(0.002)
+        assert sim.proc.poll() is None or sent >= TICKS - 1, sim.output()[-2000:]
+    wait_until(lambda: len(log.pose) >= TICKS - 5, timeout=30, what="state/pose for the run's ticks")
+    wait_until(lambda: "tracking" in log.health, timeout=5, what="health/localization")
+    assert loc.proc.poll() is None, loc.output()[-2000:]
+
+    with log.lock:
+        ticks = sorted(set(log.pose) & set(log.truth))
+        errors = []
+        for t in ticks:
+            p, tr = log.pose[t], log.truth[t]
+            errors.append([p["x"] - tr["x"], p["y"] - tr["y"], math.remainder(p["theta"] - tr["theta"], 2 * math.pi)])
+            assert p["cov"].shape == (3, 3)
+        last = log.pose[ticks[-1]]
+        health = dict(log.health)
+    errors = np.array(errors)
+    assert len(ticks) >= TICKS - 5
+    moved = math.hypot(log.truth[ticks[-1]]["x"] - log.truth[ticks[0]]["x"], log.truth[ticks[-1]]["y"] - log.truth[ticks[0]]["y"])
+    assert moved > 1.0  # the platform really drove
+    pos = np.hypot(errors[:, 0], errors[:, 1])
+    assert pos.max() < 0.05, pos
+    assert np.abs(errors[:, 2]).max() < math.radians(1.5)
+    assert last["tracking"] is True and last["lines_matched"] >= 2
+    assert health["tracking"] is True
