@@ -240,6 +240,7 @@ class RmpEmulator:
             "interval_p50_ms": float(np.percentile(dt, 50) * 1e3), "interval_p99_ms": float(np.percentile(dt, 99) * 1e3),
             "jitter_std_ms": float(np.std(dt) * 1e3),
             "mode": int(self.model.mode), "v": self.model.v, "w": self.model.w,
+            "cmd_v_counts": self.model.cmd_v_counts, "cmd_turn_counts": self.model.cmd_turn_counts,
         }
 
     def start(self) -> "RmpEmulator":

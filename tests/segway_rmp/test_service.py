@@ -1,0 +1,52 @@
+"""segway_rmp over real Zenoh: emulator process speaking slcan on a pty, bridge process on the router."""
+
+import math
+import time
+
+import pytest
+
+from services.segway_rmp import protocol as p
+from tests.conftest import wait_until
+from tests.sick_lms.emulator_process import EmulatorProcess
+
+pytestmark = pytest.mark.integration
+
+
+def test_wheels_to_can_odometry_back_stale_stop_and_device_loss(bus, launch, collector):
+    alive = {}
+    bus.watch_liveliness("alive/*", lambda s, up: alive.__setitem__(s.split("/", 1)[1], up))
+    health = []
+    bus.subscribe("health/segway_rmp", lambda k, m: health.append(m))
+    bus.subscribe("sensor/odom", collector)
+    with EmulatorProcess("services.segway_rmp.emulator", "--turn-scale", "rad1024pi") as emu:
+        bridge = launch("services.segway_rmp", "--time-mode", "realtime", "--slcan-open-wait", "0.1",
+                        "--turn-scale", "rad1024pi",
+                        env={"MOBMAN_INTERFACE": "slcan", "MOBMAN_CHANNEL": emu.address, "MOBMAN_COMMAND_RATE": "100"})
+        wait_until(lambda: alive.get("segway_rmp") is True, 20, what="alive/segway_rmp")
+        wait_until(lambda: emu.stats()["mode"] == p.OperationalMode.TRACTOR, 20, what="start-up configuration")
+        v, w = p.wheels_to_body(0.4, 0.5)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            bus.publish("cmd/wheels", {"u_left": 0.4, "u_right": 0.5})
+            time.sleep(0.05)
+        stats = emu.stats()
+        assert stats["cmd_v_counts"] == round(v * 332) and stats["cmd_turn_counts"] == round(w * 1024 / math.pi)
+        odom = collector.last("sensor/odom")
+        assert odom["yaw_rate"] == pytest.approx(w, abs=0.02)
+        assert odom["v_right"] > odom["v_left"] > 0 and odom["tick"] is None
+        # platform_control goes quiet: zero within the bridge's 0.2 s time-out, long before the RMP's own 0.4 s
+        wait_until(lambda: emu.stats()["cmd_v_counts"] == 0, 2.0, what="zero command")
+        wait_until(lambda: emu.stats()["v"] == 0.0, 3.0, what="base at rest")
+        wait_until(lambda: health and health[-1]["stale_command_sends"] > 0, 5, what="stale sends in health")
+        emu.send("garbage 5")
+        emu.send("drop 2")
+        wait_until(lambda: health[-1]["malformed_frames"] >= 5 and health[-1]["missing_frames"] >= 2, 10, what="faults in health")
+        emu.send("stop")
+        wait_until(lambda: health[-1]["device_lost"] == 1, 10, what="device_lost")
+        assert alive.get("segway_rmp") is True and bridge.proc.poll() is None
+        emu.send("resume")
+        wait_until(lambda: health[-1]["device_lost"] == 0, 10, what="device back")
+    wait_until(lambda: health[-1]["device_lost"] == 1, 10, what="adapter gone")
+    n = len(health)
+    wait_until(lambda: len(health) > n + 1, 10, what="health goes on")
+    assert bridge.proc.poll() is None
