@@ -1,0 +1,5 @@
+from shared.runtime import main_for
+
+from services.perception.service import Perception
+
+raise SystemExit(main_for(Perception))

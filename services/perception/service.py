@@ -1,0 +1,101 @@
+"""The perception service: ``sensor/camera`` -> ``perception/marker`` + ``telemetry/perception/servo``.
+
+A thin shell around ``step.perceive``. The object whose marker is servoed (its radius fixes the
+desired area) is the pick object of the coordinator's current task (``coord/plan.task``, taken
+with one tick of lag so the loop coordinator -> perception does not wait on itself), or of the
+scenario's first task before any plan arrives.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from shared.exceptions import SettingsError
+from shared.robot import PREGRASP_STANDOFF, camera_matrix
+from shared.runtime import Input, Service, StepContext
+from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+from .exceptions import PerceptionError
+from .ibvs import ServoParams
+from .step import DesiredCache, PerceptionConfig, marker_message, not_visible_report, perceive, telemetry_message
+
+log = logging.getLogger("mobman.perception")
+
+
+class Perception(Service):
+    """Green-marker detection and the 3-DOF image-based visual servo (paper §V-A)."""
+
+    name = "perception"
+    inputs = {
+        "sensor/camera": Input(),
+        "coord/plan": Input(lag=1, required=False),
+    }
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--scenario", default=None,
+                            help="scenario file, for the objects' radii (env MOBMAN_SCENARIO; default: bundled paper)")
+        parser.add_argument("--gain-lateral", type=float, default=ServoParams.gain_lateral, help="1/s, centring gain")
+        parser.add_argument("--gain-depth", type=float, default=ServoParams.gain_depth, help="1/s, approach gain")
+        parser.add_argument("--max-speed", type=float, default=ServoParams.max_speed, help="m/s, twist norm limit")
+        parser.add_argument("--standoff", type=float, default=PREGRASP_STANDOFF,
+                            help="m, tool point to the object's axis at the servo goal")
+
+    def __init__(self, settings):
+        super().__init__(settings)
+        args = settings.args
+        try:
+            self.scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
+        except ScenarioError as exc:
+            raise SettingsError(str(exc)) from exc
+        for name, value in (("gain-lateral", args.gain_lateral), ("gain-depth", args.gain_depth),
+                            ("max-speed", args.max_speed), ("standoff", args.standoff)):
+            if not value > 0.0:
+                raise SettingsError(f"--{name} {value}: must be positive")
+        self.config = PerceptionConfig(servo=ServoParams(args.gain_lateral, args.gain_depth, args.max_speed))
+        self.desired = DesiredCache(args.standoff)
+        self.counts: dict[str, int] = {}
+
+    def _count(self, what: str) -> None:
+        self.counts[what] = self.counts.get(what, 0) + 1
+
+    def target_object(self, plan: dict | None):
+        """The pick object of the plan's task, else of the first task; None without tasks."""
+        tasks = self.scenario.tasks
+        index = plan.get("task") if plan else None
+        if index is None or not 0 <= int(index) < len(tasks):
+            index = 0
+        if not tasks:
+            return None
+        return self.scenario.object(tasks[int(index)].pick)
+
+    def step(self, ctx: StepContext) -> dict[str, dict]:
+        camera = ctx.inputs["sensor/camera"]
+        obj = self.target_object(ctx.inputs["coord/plan"])
+        radius = obj.radius if obj is not None else 0.03
+        name = obj.name if obj is not None else None
+        if camera is None or not ctx.fresh("sensor/camera"):
+            self._count("camera_stale")
+            report = not_visible_report(self.desired.get(radius, camera["K"] if camera is not None else camera_matrix()))
+        else:
+            desired = self.desired.get(radius, camera["K"])
+            try:
+                report = perceive(camera["image"], camera["K"], desired, self.config)
+            except PerceptionError as exc:
+                self._count("bad_image")
+                log.warning("image dropped: %s", exc)
+                report = not_visible_report(desired)
+            self._count("visible" if report.detection.visible else "not_visible")
+        return {
+            "perception/marker": marker_message(report, name),
+            "telemetry/perception/servo": telemetry_message(report),
+        }
+
+    def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
+        """After an unexpected error: nothing seen, zero twist (never a stale command)."""
+        obj = self.target_object(None)
+        report = not_visible_report(self.desired.get(obj.radius if obj else 0.03, camera_matrix()))
+        return {"perception/marker": marker_message(report, obj.name if obj else None)}
+
+    def health_extra(self) -> dict:
+        return {"frames": dict(self.counts)}
