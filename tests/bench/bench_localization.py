@@ -1,0 +1,133 @@
+"""Benchmark and accuracy figures of the localization (paper §III-E), pure (no network).
+
+Run: /work/main/.venv/bin/python tests/bench/bench_localization.py [--scenario FILE] [--beams 181|361]
+
+Drives the simulator's own world model (sim.world: wheel slip, odometry noise, balance
+drift, movers; sim.sensors: ray-cast scans with noise and cm quantisation) along a
+pick-and-place route of the scenario at its rate, and runs localize_step on every tick.
+Prints, for the EKF and for odometry alone (the same prediction without line updates):
+RMS and max position error and RMS heading error; then the update time per scan
+(p50/p99) and the ray caster's time per scan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from services.localization.lines import map_lines_from_segments
+from services.localization.localizer import LocalizerParams, OdomReading, ScanReading, initial_state, localize_step
+from shared.geometry import wrap_angle
+from shared.robot import WHEEL_DIAMETER, WHEELBASE
+from shared.scenario import DEFAULT_SCENARIO, load_scenario
+from sim import sensors
+from sim.laser import cast_scan
+from sim.world import Commands, World
+
+# Paper §V-B: start → in front of the table (bottle) → around the table → beside the box.
+PAPER_ROUTE = np.array([[3.0, 3.0], [3.0, 1.6], [6.3, 1.5]])
+V_MAX = 0.6  # m/s, cruise speed of the route follower
+
+
+def wheel_command(v: float, omega: float) -> tuple[float, float]:
+    """Eq. 9–12: (u_left, u_right) wheel revolutions per second."""
+    delta = omega * WHEELBASE / (WHEEL_DIAMETER * math.pi)
+    base = v / (math.pi * WHEEL_DIAMETER)
+    return base - delta / 2.0, base + delta / 2.0
+
+
+def drive(sc, route: np.ndarray, beams: int, seed: int = 0, dwell_s: float = 3.0):
+    """Yields (truth (3,), OdomReading, ScanReading) per tick along the route, stopping dwell_s at each waypoint."""
+    world = World.from_scenario(sc, np.random.default_rng([seed, 0]))
+    laser_rng = np.random.default_rng([seed, 1])
+    laser = sensors.LaserConfig(beams=beams)
+    dt = 1.0 / sc.rate
+    target, dwell = 0, 0.0
+    while target < len(route):
+        p = world.platform
+        odom = sensors.odom_message(world)
+        scan = sensors.scan_message(world, laser, laser_rng)
+        yield (np.array([p.x, p.y, p.theta]),
+               OdomReading(np.array([odom["dist_left"], odom["dist_right"]]), np.array([odom["v_left"], odom["v_right"]]), dt),
+               ScanReading(scan["ranges"], scan["angle_min"], scan["angle_increment"], scan["range_max"]))
+        to_goal = route[target] - np.array([p.x, p.y])
+        dist = float(np.linalg.norm(to_goal))
+        if dist < 0.05:
+            v = omega = 0.0
+            dwell += dt
+            if dwell >= dwell_s:
+                target, dwell = target + 1, 0.0
+        else:
+            err = float(wrap_angle(math.atan2(to_goal[1], to_goal[0]) - p.theta))
+            v = min(V_MAX, 0.8 * dist) * max(0.0, math.cos(err)) ** 2
+            omega = float(np.clip(1.2 * err, -1.0, 1.0))
+        world.step(Commands(wheels=wheel_command(v, omega), qd=np.zeros(7), close=False), dt)
+
+
+def error_stats(errors: np.ndarray) -> tuple[float, float, float]:
+    pos = np.hypot(errors[:, 0], errors[:, 1])
+    return float(np.sqrt(np.mean(pos**2))), float(pos.max()), math.degrees(float(np.sqrt(np.mean(errors[:, 2] ** 2))))
+
+
+def run(scenario_path, beams: int, seed: int):
+    sc = load_scenario(scenario_path)
+    lines = map_lines_from_segments(np.array([[w.start, w.end] for w in sc.walls]))
+    params = LocalizerParams()
+    std = np.array([0.2, 0.2, math.radians(5.0)])  # the service's default --initial-std
+    ekf = initial_state(sc.robot.start, std)
+    odo = initial_state(sc.robot.start, std)
+    e_ekf, e_odo, times, matched, tracking = [], [], [], [], []
+    for truth, odom, scan in drive(sc, PAPER_ROUTE, beams, seed):
+        t0 = time.perf_counter()
+        ekf, rep = localize_step(ekf, odom, scan, lines, params)
+        times.append(time.perf_counter() - t0)
+        odo, _ = localize_step(odo, odom, None, lines, params)
+        for est, out in ((ekf, e_ekf), (odo, e_odo)):
+            e = est.mean - truth
+            e[2] = float(wrap_angle(e[2]))
+            out.append(e)
+        matched.append(rep.lines_matched)
+        tracking.append(rep.tracking)
+    return np.array(e_ekf), np.array(e_odo), np.array(times), np.array(matched), np.array(tracking)
+
+
+def bench_cast(n: int = 2000):
+    rng = np.random.default_rng(0)
+    seg = rng.uniform(0, 8, (40, 2, 2))
+    circ = np.column_stack([rng.uniform(0, 8, (5, 2)), np.full(5, 0.3)])
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 361)
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        cast_scan(np.array([4.0, 3.0]), 0.3, angles, seg, circ, 8.0)
+        times.append(time.perf_counter() - t0)
+    return np.array(times[50:])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
+    parser.add_argument("--beams", type=int, default=181, choices=(181, 361))
+    parser.add_argument("--seeds", type=int, default=3, help="number of drives (seeds 0..n-1)")
+    args = parser.parse_args()
+    all_times = []
+    print(f"scenario {args.scenario}, {args.beams} beams, route {PAPER_ROUTE.tolist()}")
+    print(f"{'seed':>4} {'ticks':>5} | {'EKF rms/max pos [m]':>20} {'rms head [deg]':>14} | "
+          f"{'odometry rms/max pos [m]':>24} {'rms head [deg]':>14} | lines/scan  tracking")
+    for seed in range(args.seeds):
+        e_ekf, e_odo, times, matched, tracking = run(args.scenario, args.beams, seed)
+        a, b = error_stats(e_ekf), error_stats(e_odo)
+        all_times.append(times)
+        print(f"{seed:>4} {len(times):>5} | {a[0]:>9.4f} / {a[1]:.4f} {a[2]:>14.3f} | "
+              f"{b[0]:>12.4f} / {b[1]:.4f} {b[2]:>14.3f} | {matched.mean():>10.2f}  {tracking.mean():.0%}")
+    t = np.concatenate(all_times) * 1e3
+    print(f"localize_step per scan: median {np.median(t):.3f} ms, p99 {np.percentile(t, 99):.3f} ms (n={t.size})")
+    c = bench_cast() * 1e3
+    print(f"cast_scan 361 beams x 40 segments + 5 circles: median {np.median(c):.3f} ms, p99 {np.percentile(c, 99):.3f} ms")
+
+
+if __name__ == "__main__":
+    main()
