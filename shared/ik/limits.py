@@ -33,11 +33,12 @@ def braking_velocity_bound(distance: np.ndarray, accel: np.ndarray, h: float) ->
     """
     distance = np.asarray(distance, dtype=float)
     accel = np.asarray(accel, dtype=float)
-    j_star = np.sqrt(np.maximum(2.0 * distance / (accel * h * h), 0.0)) - 1.0
-    j0 = np.maximum(np.floor(j_star), 0.0)
-    j1 = j0 + 1.0
-    v0 = distance / (h * (j0 + 1.0)) + accel * h * j0 / 2.0
-    v1 = distance / (h * (j1 + 1.0)) + accel * h * j1 / 2.0
+    positive = np.maximum(distance, 0.0)
+    # j0 + 1 = max(floor(j*), 0) + 1 = max(floor(j* + 1), 1); a negative distance gives j0 = 0.
+    k0 = np.maximum(np.floor(np.sqrt(positive * (2.0 / (h * h)) / accel)), 1.0)
+    half_ah = 0.5 * h * accel
+    v0 = distance / (h * k0) + half_ah * (k0 - 1.0)
+    v1 = distance / (h * (k0 + 1.0)) + half_ah * k0
     return np.where(distance > 0.0, np.minimum(v0, v1), distance / h)
 
 
@@ -62,9 +63,10 @@ def velocity_box(
     Where the bounds cross (upper < lower, e.g. too fast to brake within the
     acceleration limit) lower is set to upper: the position limit wins.
     """
-    up_pos = braking_velocity_bound(joint_limits - q, accel_limits, h)
-    low_pos = -braking_velocity_bound(q + joint_limits, accel_limits, h)
-    lower = np.maximum(np.maximum(qd - h * accel_limits, -velocity_limits), low_pos)
-    upper = np.minimum(np.minimum(qd + h * accel_limits, velocity_limits), up_pos)
-    lower = np.minimum(lower, upper)
-    return VelocityBox(lower, upper)
+    n = q.shape[0]
+    # Both sides in one call: distances to the upper limits, then to the lower ones.
+    pos = braking_velocity_bound(np.concatenate([joint_limits - q, q + joint_limits]), np.concatenate((accel_limits, accel_limits)), h)
+    reach = h * accel_limits
+    upper = np.minimum(np.minimum(qd + reach, velocity_limits), pos[:n])
+    lower = np.maximum(np.maximum(qd - reach, -velocity_limits), -pos[n:])
+    return VelocityBox(np.minimum(lower, upper), upper)

@@ -1,0 +1,131 @@
+"""Known obstacles as 3-D solids, and the vectors n_i from them to points on the arm. Pure math.
+
+The scenario's obstacles are vertical prisms from the floor to their height
+(boxes: oriented rectangles; circles: cylinders), walls are floor-to-ceiling
+vertical segments, and the floor is the plane z = 0: the same solids the
+simulator checks the arm's capsules against (sim/collisions.py). Movers
+(people) are not known to the arm: the laser-based platform behaviour handles
+them, and the arm works only once the platform has stopped at the table.
+
+Vectors point **from** the obstacle's closest point **to** the arm point, the
+convention of ``shared.dynamics.tool`` (so Eq. 26-27 repel).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from shared.scenario import DEFAULT_OBSTACLE_HEIGHT, Scenario
+
+WALL_HEIGHT = DEFAULT_OBSTACLE_HEIGHT  # m; walls are taller than any arm point, so any value above reach works
+
+
+class WorldObstacles(NamedTuple):
+    """Obstacle solids in the world frame.
+
+    Attributes:
+        box_center: (B, 2) m; box_rot: (B, 2, 2) world-from-box rotation; box_half: (B, 2) m
+            half sizes; box_height: (B,) m top.
+        cyl: (C, 4) [cx, cy, radius, height] m.
+        walls: (W, 2, 2) segment end points m, floor to ``WALL_HEIGHT``.
+        floor: whether the plane z = 0 counts.
+    """
+
+    box_center: np.ndarray
+    box_rot: np.ndarray
+    box_half: np.ndarray
+    box_height: np.ndarray
+    cyl: np.ndarray
+    walls: np.ndarray
+    floor: bool = True
+
+    @property
+    def count(self) -> int:
+        return len(self.box_center) + len(self.cyl) + len(self.walls) + int(self.floor)
+
+
+def world_obstacles(sc: Scenario, floor: bool = True) -> WorldObstacles:
+    """Solids of a scenario: its box and circle obstacles and its walls (and the floor)."""
+    boxes = [ob for ob in sc.obstacles if ob.shape == "box"]
+    cyls = [ob for ob in sc.obstacles if ob.shape == "circle"]
+    rot = np.array([[[math.cos(b.yaw), -math.sin(b.yaw)], [math.sin(b.yaw), math.cos(b.yaw)]] for b in boxes])
+    return WorldObstacles(
+        box_center=np.array([b.center for b in boxes], dtype=float).reshape(-1, 2),
+        box_rot=rot.reshape(-1, 2, 2),
+        box_half=np.array([b.size / 2.0 for b in boxes], dtype=float).reshape(-1, 2),
+        box_height=np.array([b.height for b in boxes], dtype=float).reshape(-1),
+        cyl=np.array([[c.center[0], c.center[1], c.radius, c.height] for c in cyls], dtype=float).reshape(-1, 4),
+        walls=np.array([[w.start, w.end] for w in sc.walls], dtype=float).reshape(-1, 2, 2),
+        floor=floor,
+    )
+
+
+def _boxes(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
+    """(P, B, 3) vectors from the closest box point to each point p (P, 3)."""
+    d = p[:, None, :2] - ob.box_center[None]  # (P, B, 2) world offsets
+    local = np.einsum("bji,pbj->pbi", ob.box_rot, d)  # into the box frame: Rᵀ d
+    closest_local = np.clip(local, -ob.box_half[None], ob.box_half[None])
+    closest_xy = np.einsum("bij,pbj->pbi", ob.box_rot, closest_local) + ob.box_center[None]
+    closest_z = np.clip(p[:, None, 2], 0.0, ob.box_height[None])
+    out = np.empty(d.shape[:2] + (3,))
+    out[..., :2] = p[:, None, :2] - closest_xy
+    out[..., 2] = p[:, None, 2] - closest_z
+    return out
+
+
+def _cylinders(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
+    """(P, C, 3) vectors from the closest cylinder point to each point."""
+    d = p[:, None, :2] - ob.cyl[None, :, :2]
+    r = np.linalg.norm(d, axis=2, keepdims=True)
+    radius = ob.cyl[None, :, 2:3]
+    scale = np.where(r > radius, radius / np.maximum(r, 1e-12), 1.0)
+    closest_xy = ob.cyl[None, :, :2] + d * scale
+    out = np.empty(d.shape[:2] + (3,))
+    out[..., :2] = p[:, None, :2] - closest_xy
+    out[..., 2] = p[:, None, 2] - np.clip(p[:, None, 2], 0.0, ob.cyl[None, :, 3])
+    return out
+
+
+def _walls(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
+    """(P, W, 3) vectors from the closest wall point to each point."""
+    a = ob.walls[:, 0]
+    ab = ob.walls[:, 1] - a
+    denom = np.maximum(np.einsum("wi,wi->w", ab, ab), 1e-18)
+    ap = p[:, None, :2] - a[None]
+    t = np.clip(np.einsum("pwi,wi->pw", ap, ab) / denom[None], 0.0, 1.0)
+    out = np.empty(ap.shape[:2] + (3,))
+    out[..., :2] = ap - t[..., None] * ab[None]
+    out[..., 2] = p[:, None, 2] - np.clip(p[:, None, 2], 0.0, WALL_HEIGHT)
+    return out
+
+
+def obstacle_vectors(points_world, ob: WorldObstacles) -> np.ndarray:
+    """Vectors n (P, K, 3) from each obstacle's closest point to each point (P, 3), world frame.
+
+    K = boxes + cylinders + walls (+ floor), in that order. A point inside a
+    solid gets the zero vector (distance 0), which the tool behaviours treat
+    as the closest possible obstacle.
+    """
+    p = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    parts = []
+    if len(ob.box_center):
+        parts.append(_boxes(p, ob))
+    if len(ob.cyl):
+        parts.append(_cylinders(p, ob))
+    if len(ob.walls):
+        parts.append(_walls(p, ob))
+    if ob.floor:
+        floor = np.zeros((p.shape[0], 1, 3))
+        floor[:, 0, 2] = np.maximum(p[:, 2], 0.0)
+        parts.append(floor)
+    if not parts:
+        return np.zeros((p.shape[0], 0, 3))
+    return np.concatenate(parts, axis=1)
+
+
+def nearby(n: np.ndarray, cutoff: float) -> np.ndarray:
+    """The rows of n (K, 3) shorter than ``cutoff`` m (far obstacles add nothing to Eq. 25-29)."""
+    return n[np.einsum("ki,ki->k", n, n) < cutoff * cutoff]

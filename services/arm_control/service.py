@@ -1,0 +1,119 @@
+"""The arm control service (issue 7): the shell around ``arm_step``.
+
+Inputs: sensor/joints (tick k), state/pose, coord/plan, coord/weights (tick
+k − 1: the coordinator's previous decision, so the arm never waits on the
+coordinator within a tick) and perception/marker (k − 1, optional).
+Outputs every step: cmd/arm {qd} and telemetry/arm_control/tool.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from services.arm_control.config import ArmConfig
+from services.arm_control.exceptions import ArmConfigError
+from services.arm_control.obstacles import world_obstacles
+from services.arm_control.step import ArmInputs, ArmState, arm_step, initial_state, ramp_to_stop
+from shared.ik import SOLVERS
+from shared.runtime import Input, Service, StepContext
+from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+log = logging.getLogger("mobman.arm_control")
+
+# realtime: the coordinator's messages may be a little older than the joints; 0.3 s is
+# six periods at 20 Hz, still far shorter than a ramped stop from full speed.
+COORD_MAX_AGE = 0.3  # s
+
+
+def parse_home(text: str) -> np.ndarray:
+    """Seven comma-separated joint angles [rad]. Raises ArmConfigError."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError as exc:
+        raise ArmConfigError(f"--arm-home {text!r}: expected 7 comma-separated numbers") from exc
+    if values.shape != (7,):
+        raise ArmConfigError(f"--arm-home {text!r}: expected 7 numbers, got {values.size}")
+    return values
+
+
+def arm_inputs(ctx: StepContext) -> ArmInputs:
+    """The validated bus messages of this step as plain arrays (None where nothing came)."""
+    joints = ctx.inputs.get("sensor/joints")
+    pose = ctx.inputs.get("state/pose")
+    plan = ctx.inputs.get("coord/plan")
+    weights = ctx.inputs.get("coord/weights")
+    marker = ctx.inputs.get("perception/marker")
+    plan_fresh = plan is not None and ctx.fresh("coord/plan")
+    marker_fresh = marker is not None and ctx.fresh("perception/marker")
+    return ArmInputs(
+        dt=float(ctx.dt),
+        q=None if joints is None else np.asarray(joints["q"], dtype=float),
+        qd=None if joints is None else np.asarray(joints["qd"], dtype=float),
+        joints_fresh=joints is not None and ctx.fresh("sensor/joints"),
+        pose=None if pose is None else np.array([pose["x"], pose["y"], pose["theta"]], dtype=float),
+        tool_target=None if not plan_fresh or plan.get("tool_target") is None else np.asarray(plan["tool_target"], dtype=float),
+        visual_servo=bool(plan_fresh and plan.get("visual_servo")),
+        # A stale plan only drops the target (the arm holds); its stop flag stays in force.
+        stop=bool(plan is not None and plan.get("stop", False)),
+        w_acquisition=None if weights is None else float(weights["w_acquisition"]),
+        w_retract=None if weights is None else float(weights["w_retract"]),
+        weights_fresh=weights is not None and ctx.fresh("coord/weights"),
+        marker_visible=bool(marker_fresh and marker.get("visible")),
+        marker_twist=None if not marker_fresh else np.asarray(marker["twist"], dtype=float),
+    )
+
+
+class ArmControl(Service):
+    """Manipulator control (paper §IV): tool behaviours, QP IK, retract, fusion Eq. 2."""
+
+    name = "arm_control"
+    inputs = {
+        "sensor/joints": Input(),
+        "state/pose": Input(lag=1, max_age=COORD_MAX_AGE),
+        "coord/plan": Input(lag=1, max_age=COORD_MAX_AGE),
+        "coord/weights": Input(lag=1, max_age=COORD_MAX_AGE),
+        "perception/marker": Input(lag=1, required=False, max_age=COORD_MAX_AGE),
+    }
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario TOML: obstacles and arm_home")
+        parser.add_argument("--arm-home", default=None, help="retract configuration, 7 comma-separated rad (default: the scenario's)")
+        parser.add_argument("--ik-solver", default="box", choices=sorted(SOLVERS), help="QP backend of the IK (default: box, the fast path)")
+
+    def __init__(self, settings):
+        super().__init__(settings)
+        args = settings.args
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as exc:
+            raise ArmConfigError(str(exc)) from exc
+        home = parse_home(args.arm_home) if args.arm_home else np.asarray(scenario.robot.arm_home, dtype=float)
+        self.config = ArmConfig(obstacles=world_obstacles(scenario), q_home=home, ik_solver=args.ik_solver)
+        self.state: ArmState = initial_state()
+        self.last_reason = ""
+        log.info("scenario %s: %d obstacle solids, home %s, IK solver %s", scenario.name, self.config.obstacles.count,
+                 np.round(home, 3).tolist(), args.ik_solver)
+
+    def step(self, ctx: StepContext) -> dict[str, dict]:
+        self.state, out = arm_step(self.state, arm_inputs(ctx), self.config, ctx.rng)
+        if out.reason != self.last_reason:
+            if out.reason:
+                log.warning("stopping the arm: %s", out.reason)
+            else:
+                log.info("arm running (%s)", out.mode)
+            self.last_reason = out.reason
+        return {"cmd/arm": {"qd": out.qd}, "telemetry/arm_control/tool": out.telemetry}
+
+    def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
+        """After an unexpected error: ramp the last command toward zero, never a jump."""
+        qd = ramp_to_stop(self.state.qd_cmd, float(ctx.dt) if ctx.dt > 0 else 0.05, self.config.ik.accel_limits)
+        self.state = ArmState(qd_cmd=qd, w_tool=self.state.w_tool, ik_failures=self.state.ik_failures,
+                              nan_stops=self.state.nan_stops, stale_stops=self.state.stale_stops)
+        return {"cmd/arm": {"qd": qd}}
+
+    def health_extra(self) -> dict:
+        return {"ik_failures": self.state.ik_failures, "nan_stops": self.state.nan_stops,
+                "stale_stops": self.state.stale_stops}

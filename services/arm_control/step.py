@@ -1,0 +1,269 @@
+"""One control tick of the arm: (state, inputs) → (state, outputs). No network, no clock.
+
+Order of a tick (docs/arm.md):
+
+1. Safety gate: joints or weights missing/stale, ``stop`` in the plan, or a
+   non-finite input → joint velocities ramp to zero at the acceleration limit.
+2. Tool behaviours (Eq. 22-32, ``shared.dynamics.tool_step``) toward the
+   Cartesian target, or toward the visual-servo twist, with obstacle vectors
+   from the known obstacles placed with the localised pose.
+3. QP IK (ref. [23], ``shared.ik``) of the desired screw, with soft tasks
+   that push the elbow, forearm and wrist away from obstacles.
+4. Retract in joint space (Eq. 33) and fusion (Eq. 2) with the coordinator's weights.
+5. Final box: the fused command is clipped to the joint velocity box
+   (velocity, acceleration and braking-to-position limits).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from services.arm_control.config import ArmConfig
+from services.arm_control.obstacles import nearby, obstacle_vectors
+from shared import kinematics, robot
+from shared.dynamics import DynamicsError, fuse_joint_velocities, retract_velocity, tool_step
+from shared.geometry import invert, rotation_log
+from shared.ik import IKError, PointTask, build_ik, solve_problem, velocity_box
+
+_N_TOOL = kinematics.N_JOINTS + 1  # index of the tool in joint_frames
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """What the controller carries from tick to tick.
+
+    Attributes:
+        qd_cmd: last commanded joint velocities [rad/s] (7,).
+        w_tool: tool behaviour weights [w_tar, w_obs] (2,).
+        hold_rotation: tool orientation (3, 3) held while visual servoing (base frame), or None.
+        started: whether a command has been computed from real joint data yet.
+        ik_failures, nan_stops, stale_stops: counters.
+    """
+
+    qd_cmd: np.ndarray
+    w_tool: np.ndarray
+    hold_rotation: np.ndarray | None = None
+    started: bool = False
+    ik_failures: int = 0
+    nan_stops: int = 0
+    stale_stops: int = 0
+
+
+def initial_state() -> ArmState:
+    """At rest, both tool behaviours slightly on so Eq. 3 can grow either."""
+    return ArmState(qd_cmd=np.zeros(7), w_tool=np.array([0.1, 0.1]))
+
+
+class ArmInputs(NamedTuple):
+    """One tick's inputs, already validated by the bus; None where nothing has come.
+
+    Attributes:
+        dt: control period [s].
+        q, qd: measured joints [rad], [rad/s] (7,); joints_fresh.
+        pose: localised platform pose [x, y, theta] (3,) or None.
+        tool_target: desired tool pose in the world (4, 4) or None.
+        visual_servo: the plan asks for visual servoing.
+        stop: the plan asks for a stop.
+        w_acquisition, w_retract: Eq. 2 weights or None; weights_fresh.
+        marker_visible: the marker is in view (and its message is fresh).
+        marker_twist: tool-frame linear velocity from perception [m/s] (3,) or None.
+    """
+
+    dt: float
+    q: np.ndarray | None
+    qd: np.ndarray | None
+    joints_fresh: bool
+    pose: np.ndarray | None
+    tool_target: np.ndarray | None
+    visual_servo: bool
+    stop: bool
+    w_acquisition: float | None
+    w_retract: float | None
+    weights_fresh: bool
+    marker_visible: bool = False
+    marker_twist: np.ndarray | None = None
+
+
+class ArmOutputs(NamedTuple):
+    """Command and telemetry of one tick.
+
+    Attributes:
+        qd: joint velocity command [rad/s] (7,), always within the limits.
+        mode: "acquire", "servo", "hold" (no target) or "stop" (safety ramp).
+        reason: why the arm is stopping ("" when not).
+        telemetry: flat map of finite numbers and strings for telemetry/arm_control/tool.
+    """
+
+    qd: np.ndarray
+    mode: str
+    reason: str
+    telemetry: dict
+
+
+def ramp_to_stop(qd: np.ndarray, dt: float, accel: np.ndarray) -> np.ndarray:
+    """Joint velocities one period closer to zero, by at most the acceleration limit (no jump)."""
+    step = accel * dt
+    return np.sign(qd) * np.maximum(np.abs(qd) - step, 0.0)
+
+
+def base_in_world(pose: np.ndarray) -> np.ndarray:
+    """Arm base (4, 4) in the world for a platform pose [x, y, theta]."""
+    return robot.platform_to_world(float(pose[0]), float(pose[1]), float(pose[2])) @ robot.arm_base_in_platform()
+
+
+def _finite(*arrays) -> bool:
+    return all(a is None or bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def _stop(state: ArmState, inputs: ArmInputs, config: ArmConfig, reason: str, counter: str) -> tuple[ArmState, ArmOutputs]:
+    qd = ramp_to_stop(state.qd_cmd, inputs.dt if math.isfinite(inputs.dt) and inputs.dt > 0 else 0.05, config.ik.accel_limits)
+    state = replace(state, qd_cmd=qd, hold_rotation=None, **{counter: getattr(state, counter) + 1} if counter else {})
+    tele = {
+        "mode": "stop",
+        "reason": reason,
+        "ik_failures": state.ik_failures,
+        "nan_stops": state.nan_stops,
+        "stale_stops": state.stale_stops,
+        "qd_norm": float(np.linalg.norm(qd)),
+    }
+    return state, ArmOutputs(qd, "stop", reason, tele)
+
+
+def _servo_target(T_cur: np.ndarray, twist_tool: np.ndarray, hold: np.ndarray, k_pose: float) -> np.ndarray:
+    """A virtual target pose whose target screw (Section IV-A) is the servo twist with the orientation held.
+
+    ``target_screw`` is k_pose · pose_error, so a target at p + R·twist/k_pose with
+    rotation ``hold`` asks for exactly the perception twist (base frame) and
+    turns the tool back to the held orientation.
+    """
+    T = np.eye(4)
+    T[:3, :3] = hold
+    T[:3, 3] = T_cur[:3, 3] + T_cur[:3, :3] @ twist_tool / k_pose
+    return T
+
+
+def _link_tasks(frames: np.ndarray, n_by_point: np.ndarray, config: ArmConfig) -> tuple[list[PointTask], float]:
+    """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m]."""
+    tasks = []
+    least = math.inf
+    for point, n in zip(config.link_points, n_by_point):
+        dist = np.sqrt(np.einsum("ki,ki->k", n, n))
+        clearance = dist - point.radius
+        if clearance.size:
+            least = min(least, float(clearance.min()))
+        active = clearance < config.link_activation
+        if not active.any():
+            continue
+        push = np.zeros(3)
+        for ni, di, ci in zip(n[active], dist[active], clearance[active]):
+            if di > 1e-9:
+                push += config.link_gain * (config.link_activation - ci) * ni / di
+        speed = float(np.linalg.norm(push))
+        if speed > config.link_speed_max:
+            push *= config.link_speed_max / speed
+        p_base = frames[list(point.frames), :3, 3].mean(axis=0)
+        tasks.append(PointTask(kinematics.point_jacobian(frames, point.link, p_base), push, config.link_weight))
+    return tasks, least
+
+
+def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.random.Generator | None = None) -> tuple[ArmState, ArmOutputs]:
+    """One control tick (Eq. 2, 22-33 and the ref. [23] IK); never raises on bad data, never exceeds a limit."""
+    dt = inputs.dt
+    if not (math.isfinite(dt) and dt > 0.0):
+        return _stop(state, inputs, config, "bad_dt", "nan_stops")
+    if inputs.q is None or inputs.qd is None or not inputs.joints_fresh:
+        return _stop(state, inputs, config, "joints_stale", "stale_stops")
+    if inputs.w_acquisition is None or inputs.w_retract is None or not inputs.weights_fresh:
+        return _stop(state, inputs, config, "weights_stale", "stale_stops")
+    if inputs.stop:
+        return _stop(state, inputs, config, "plan_stop", "")
+    if not _finite(inputs.q, inputs.qd, inputs.pose, inputs.tool_target, inputs.marker_twist,
+                   np.array([inputs.w_acquisition, inputs.w_retract])):
+        return _stop(state, inputs, config, "non_finite_input", "nan_stops")
+
+    q = np.asarray(inputs.q, dtype=float)
+    qd_prev = state.qd_cmd
+    if not state.started or np.max(np.abs(inputs.qd - qd_prev)) > config.resync_threshold:
+        qd_prev = np.clip(np.asarray(inputs.qd, dtype=float), -config.ik.velocity_limits, config.ik.velocity_limits)
+
+    frames, J = kinematics.frames_and_jacobian(q)
+    T_cur = frames[_N_TOOL]
+    nu_cur = J @ qd_prev
+
+    # Obstacles and target need the platform pose; without it the arm holds (no target, no obstacles).
+    n_tool = np.zeros((0, 3))
+    n_links = [np.zeros((0, 3)) for _ in config.link_points]
+    T_des, has_target, mode = T_cur, False, "hold"
+    hold_rotation = None
+    if inputs.pose is not None:
+        world_T_base = base_in_world(inputs.pose)
+        base_T_world = invert(world_T_base)
+        R_wb = world_T_base[:3, :3]
+        points = [T_cur[:3, 3]] + [frames[list(p.frames), :3, 3].mean(axis=0) for p in config.link_points]
+        points_world = np.array(points) @ R_wb.T + world_T_base[:3, 3]
+        n_world = obstacle_vectors(points_world, config.obstacles)  # (P, K, 3)
+        n_base = n_world @ R_wb  # vectors: rotate only (Rᵀ n for each row)
+        n_tool = nearby(n_base[0], config.obstacle_cutoff)
+        n_links = [nearby(n, config.link_activation + p.radius) for n, p in zip(n_base[1:], config.link_points)]
+        if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
+            hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
+            T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
+            has_target, mode = True, "servo"
+        elif inputs.tool_target is not None:
+            T_des = base_T_world @ np.asarray(inputs.tool_target, dtype=float)
+            has_target, mode = True, "acquire"
+
+    try:
+        tool = tool_step(nu_cur, state.w_tool, T_cur, T_des, has_target, n_tool, dt, config.tool, rng)
+    except DynamicsError:
+        return _stop(state, inputs, config, "tool_dynamics_error", "nan_stops")
+    w_tool = np.where(np.abs(tool.w) < config.w_floor, np.where(tool.w < 0.0, -config.w_floor, config.w_floor), tool.w)
+
+    link_tasks, link_clearance = _link_tasks(frames, n_links, config)
+    ik_failures = state.ik_failures
+    try:
+        problem = build_ik(q, qd_prev, J, tool.nu_des, dt, config.ik, link_tasks)
+        qd_acq = solve_problem(problem, config.ik_solver)
+    except IKError:
+        qd_acq = np.zeros(7)  # the final box below ramps toward it
+        ik_failures += 1
+
+    qd_ret = retract_velocity(q, config.q_home, config.tool.lambda_retract, config.tool.qd_max)
+    qd = fuse_joint_velocities(inputs.w_acquisition, qd_acq, inputs.w_retract, qd_ret)  # Eq. 2
+    box = velocity_box(q, qd_prev, dt, config.ik.joint_limits, config.ik.velocity_limits, config.ik.accel_limits)
+    qd = np.clip(qd, box.lower, box.upper)
+    if not np.all(np.isfinite(qd)):
+        return _stop(replace(state, ik_failures=ik_failures), inputs, config, "non_finite_command", "nan_stops")
+
+    new_state = replace(state, qd_cmd=qd, w_tool=w_tool, hold_rotation=hold_rotation, started=True, ik_failures=ik_failures)
+    dist_tool = np.sqrt(np.einsum("ki,ki->k", n_tool, n_tool))
+    rot_err = float(np.linalg.norm(rotation_log(T_des[:3, :3] @ T_cur[:3, :3].T))) if has_target else 0.0
+    tele = {
+        "mode": mode,
+        "reason": "",
+        "w_tar": float(tool.w[0]),
+        "w_obs": float(tool.w[1]),
+        "alpha_tar": float(tool.alpha[0]),
+        "alpha_obs": float(tool.alpha[1]),
+        "gamma_tar_obs": float(tool.gamma[0, 1]),
+        "gamma_obs_tar": float(tool.gamma[1, 0]),
+        "rho": float(tool.rho),
+        "tool_obstacles": int(len(n_tool)),
+        "ik_failures": ik_failures,
+        "nan_stops": state.nan_stops,
+        "stale_stops": state.stale_stops,
+        "qd_norm": float(np.linalg.norm(qd)),
+        "retract_distance": float(np.linalg.norm(config.q_home - q)),
+    }
+    if has_target and math.isfinite(tool.d_tar):
+        tele["d_tar"] = float(tool.d_tar)
+        tele["rot_err"] = rot_err
+    if dist_tool.size:
+        tele["tool_clearance"] = float(dist_tool.min())
+    if math.isfinite(link_clearance):
+        tele["link_clearance"] = link_clearance
+    return new_state, ArmOutputs(qd, mode, "", tele)
