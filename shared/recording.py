@@ -40,7 +40,6 @@ MESSAGE_ENCODING = "msgpack"
 PROFILE = "mobman"
 CHUNK_SIZE = 512 * 1024  # B: the most a crash can lose; small enough, large enough for index efficiency
 QUEUE_LIMIT_BYTES = 512 * 1024 * 1024  # queued payloads beyond this are dropped and counted
-NTP64_FRACTION = 2**32
 
 
 class RecordingError(MobmanError):
@@ -69,12 +68,6 @@ class RecordedMessage(NamedTuple):
     log_time_ns: int
     publish_time_ns: int
     sequence: int
-
-
-def ntp64_to_ns(ntp64: int) -> int:
-    """Zenoh (NTP64) timestamp → ns since the epoch: high 32 bits seconds, low 32 bits fraction."""
-    seconds, fraction = ntp64 >> 32, ntp64 & (NTP64_FRACTION - 1)
-    return seconds * 1_000_000_000 + (fraction * 1_000_000_000) // NTP64_FRACTION
 
 
 def publish_time_ns(data: bytes, zenoh_time_ns: int | None, log_time_ns: int) -> int:
@@ -208,6 +201,14 @@ class QueuedRecorder:
             self.stats.queue_high_water_bytes = max(self.stats.queue_high_water_bytes, self._queued_bytes)
         self._queue.put((key, data, log_time_ns, zenoh_time_ns))
         return True
+
+    def drop(self, reason: str) -> None:
+        """Count a sample lost before it reached the queue (e.g. a failing callback)."""
+        with self._lock:
+            self.stats.received += 1
+            self.stats.dropped += 1
+            if len(self.stats.errors) < 10:
+                self.stats.errors.append(reason)
 
     def _run(self) -> None:
         while True:

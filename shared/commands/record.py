@@ -21,7 +21,7 @@ import zenoh
 
 from shared.commands.monitor import DEFAULT_KEYEXPR, add_connection_arguments, connection_settings, resolve_keyexpr
 from shared.exceptions import SettingsError
-from shared.recording import QueuedRecorder, RecordingError, RecordingWriter, ntp64_to_ns
+from shared.recording import QueuedRecorder, RecordingError, RecordingWriter
 
 
 def dedupe_keyexprs(exprs: list[str]) -> list[str]:
@@ -34,6 +34,13 @@ def dedupe_keyexprs(exprs: list[str]) -> list[str]:
         kept = [k for k in kept if not ke.includes(zenoh.KeyExpr(k))]
         kept.append(expr)
     return kept
+
+
+def zenoh_time_ns(timestamp: zenoh.Timestamp | None) -> int | None:
+    """A sample's Zenoh timestamp (HLC, Unix epoch) in ns, or None when it has none."""
+    if timestamp is None:
+        return None
+    return timestamp.get_time_as_ntp64().as_nanos()
 
 
 class Recording:
@@ -53,8 +60,10 @@ class Recording:
             # Partly overlapping expressions: the earliest subscriber that matches records it.
             if earlier and any(e.includes(zenoh.KeyExpr(key)) for e in earlier):
                 return
-            ts = sample.timestamp
-            enqueue(key, sample.payload.to_bytes(), time.time_ns(), ntp64_to_ns(ts.get_time_as_ntp64()) if ts is not None else None)
+            try:
+                enqueue(key, sample.payload.to_bytes(), time.time_ns(), zenoh_time_ns(sample.timestamp))
+            except Exception as exc:  # never lose a sample silently on a zenoh thread
+                self.recorder.drop(f"callback error on {key}: {type(exc).__name__}: {exc}")
 
         return on_sample
 

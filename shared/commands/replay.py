@@ -16,6 +16,7 @@ import signal
 import sys
 import threading
 import time
+import uuid
 from typing import Iterable
 
 import zenoh
@@ -80,6 +81,17 @@ class Replayer:
             except zenoh.ZError:
                 pass
         self._publishers.clear()
+
+
+def flush_session(session: zenoh.Session, timeout_s: float = 2.0) -> None:
+    """Wait until what was put has left this session: a query round trip travels behind the data.
+
+    Closing a session right after a burst of puts drops what is still queued;
+    a query on a key nobody serves is answered (final) by the router or peer
+    once it has handled everything sent before it on the same link.
+    """
+    for _ in session.get(f"mobman/_replay_flush/{uuid.uuid4().hex}", timeout=timeout_s):
+        pass
 
 
 def replay_messages(replayer: Replayer, messages: Iterable[RecordedMessage], rate: float, stop: threading.Event) -> int:
@@ -148,6 +160,7 @@ def run_replay(args: argparse.Namespace) -> int:
                 damage = exc
                 print(f"mobman replay: warning: {exc}; replayed the messages before the damage", file=sys.stderr)
             sent = replayer.sent
+            flush_session(session)
             replayer.close()
     finally:
         for sig, handler in previous.items():

@@ -17,7 +17,6 @@ from shared.recording import (
     RecordingError,
     RecordingWriter,
     iter_messages,
-    ntp64_to_ns,
     publish_time_ns,
     read_recording,
 )
@@ -76,11 +75,6 @@ def test_publish_time_prefers_stamp_then_zenoh_then_log():
     assert publish_time_ns(msgpack.packb({"stamp": float("nan")}), None, 9) == 9
     assert publish_time_ns(msgpack.packb({"stamp": True}), None, 9) == 9
     assert publish_time_ns(msgpack.packb({"stamp": -1.0}), 5, 9) == 5
-
-
-def test_ntp64_conversion():
-    assert ntp64_to_ns(0) == 0
-    assert ntp64_to_ns((3 << 32) | (1 << 31)) == 3_500_000_000
 
 
 @pytest.mark.parametrize("cut_fraction", [0.2, 0.5, 0.9])
