@@ -67,7 +67,7 @@ class PlatformParams:
     lambda_tar_v: float = 1.0  # 1/s, Eq. 14 speed attractor strength
     k_tar: float = 0.6  # 1/s, Eq. 14: desired speed per metre to the target
     v_max: float = robot.V_MAX  # m/s, Eq. 14
-    lambda_obs_phi: float = 1.2  # 1/s, Eq. 15 repellor strength per obstacle
+    lambda_obs_phi: float = 2.5  # 1/s, Eq. 15 repellor strength per obstacle (tuned in the closed loop)
     c_obs: float = 1.5  # 1/m, Eq. 15 decay with distance
     safety_distance: float = 0.25  # m, D_s of sigma_i (Eq. 15), clearance beyond the footprint
     # "1" in sigma_i = arcsin((1 + D_s)/(1 + d)) is the robot radius when d is measured from the
@@ -79,7 +79,7 @@ class PlatformParams:
     alpha_tar: float = 0.5  # Section III-C: +alpha_tar with a target, -alpha_tar without
     r_gain: float = 3.0  # Eq. 18 gain
     r_limit: float = 1.5  # Eq. 18, >= 1
-    rho_0: float = 1.0 / 0.9  # 1/m, Eq. 19-20: obstacles closer than 0.9 m activate avoidance
+    rho_0: float = 1.0 / 1.5  # 1/m, Eq. 19-20: obstacles closer than 1.5 m activate avoidance
     sigma_rho: float = 0.3  # 1/m, Eq. 20
     d_min: float = 1e-3  # m, distances are clamped to this so 1/d (Eq. 21) stays finite
     yaw_rate_max: float = robot.YAW_RATE_MAX  # rad/s, hard limit on phi_dot

@@ -1,0 +1,164 @@
+"""The per-tick step of platform control: a plain function (state, inputs) -> (state, outputs).
+
+No network, no clock: ``control_step`` is unit-tested directly; ``service.py`` wires it to the
+runtime. Per tick:
+
+1. Safety gate. Any stale or missing input, a NaN anywhere, ``stop`` in the plan, or no
+   platform target -> the command ramps to zero (``A_MAX``, ``YAW_ACC_MAX``), never a jump.
+   Motion resumes only on a tick where every input is fresh and finite.
+2. Obstacles from the scan (``obstacles.py``), the platform dynamics (Eq. 8–21,
+   ``shared.dynamics.platform_step``), wheel speeds (Eq. 9–12).
+3. Eq. 1: the motion is scaled by |w_mobile|.
+4. Hard limits on the command: speed <= V_MAX, |yaw rate| <= YAW_RATE_MAX, acceleration <= A_MAX,
+   yaw acceleration <= YAW_ACC_MAX, and a braking guard: the speed never exceeds
+   sqrt(2 A_MAX (d_front - stop_margin)), d_front the smallest clearance within
+   +-guard_half_angle of the heading, so the robot can always stop before touching.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from services.platform_control.exceptions import ScanError
+from services.platform_control.obstacles import scan_to_obstacles
+from shared import robot
+from shared.dynamics import PlatformParams, PlatformState, initial_platform_state, platform_step, wheel_speeds
+from shared.dynamics.exceptions import DynamicsError
+
+INPUT_KEYS = ("state/pose", "sensor/scan", "coord/plan", "coord/weights")
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """Parameters of the step beyond the paper's (those are in ``params``)."""
+
+    params: PlatformParams = field(default_factory=PlatformParams)
+    sector_width: float = math.radians(5.0)  # rad, beams per obstacle (obstacles.py)
+    stop_margin: float = 0.05  # m, clearance the braking guard keeps in reserve
+    guard_half_angle: float = math.radians(60.0)  # rad, cone in which the guard looks
+    a_max: float = robot.A_MAX  # m/s^2
+    yaw_acc_max: float = robot.YAW_ACC_MAX  # rad/s^2
+    v_max: float = robot.V_MAX  # m/s
+    yaw_rate_max: float = robot.YAW_RATE_MAX  # rad/s
+
+
+class ControlState(NamedTuple):
+    """dyn: the dynamics' own state (v, weights); v_out, yaw_out: the last command [m/s, rad/s]."""
+
+    dyn: PlatformState
+    v_out: float
+    yaw_out: float
+
+
+def initial_state() -> ControlState:
+    return ControlState(initial_platform_state(), 0.0, 0.0)
+
+
+class TickInputs(NamedTuple):
+    """Latest validated messages (or None) and the keys that are stale this tick."""
+
+    pose: dict | None
+    scan: dict | None
+    plan: dict | None
+    weights: dict | None
+    stale: tuple[str, ...] = ()
+
+
+class TickResult(NamedTuple):
+    """state: next ControlState; wheels: the ``cmd/wheels`` payload; telemetry: numbers to plot;
+    mode: "run", or why the platform is ramping to a stop ("stale", "nan", "stop", "no_target",
+    "error")."""
+
+    state: ControlState
+    wheels: dict
+    telemetry: dict
+    mode: str
+
+
+def _ramp(current: float, desired: float, max_step: float) -> float:
+    return current + min(max_step, max(-max_step, desired - current))
+
+
+def _command(state: ControlState, v_des: float, yaw_des: float, dt: float, s: ControlSettings) -> tuple[float, float]:
+    """Rate- and magnitude-limited command towards (v_des, yaw_des)."""
+    v_des = min(s.v_max, max(-s.v_max, v_des))
+    yaw_des = min(s.yaw_rate_max, max(-s.yaw_rate_max, yaw_des))
+    return _ramp(state.v_out, v_des, s.a_max * dt), _ramp(state.yaw_out, yaw_des, s.yaw_acc_max * dt)
+
+
+def _finite(*values) -> bool:
+    return all(isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) for v in values)
+
+
+def _gate(inputs: TickInputs) -> str | None:
+    """Why the platform must stop this tick, or None when it may move."""
+    if inputs.stale or any(m is None for m in (inputs.pose, inputs.scan, inputs.plan, inputs.weights)):
+        return "stale"
+    pose, plan, weights, scan = inputs.pose, inputs.plan, inputs.weights, inputs.scan
+    if not _finite(pose["x"], pose["y"], pose["theta"], weights["w_mobile"]):
+        return "nan"
+    if not np.isfinite(np.asarray(scan["ranges"], dtype=float)).all():
+        return "nan"
+    target = plan.get("platform_target")
+    if target is not None and not np.isfinite(np.asarray(target, dtype=float)).all():
+        return "nan"
+    if plan.get("stop"):
+        return "stop"
+    if target is None:
+        return "no_target"
+    return None
+
+
+def _stop(state: ControlState, dt: float, s: ControlSettings, mode: str) -> TickResult:
+    v_out, yaw_out = _command(state, 0.0, 0.0, dt, s)
+    u_left, u_right = wheel_speeds(yaw_out, v_out)
+    # the dynamics restart from the speed actually commanded, so resuming is smooth
+    dyn = PlatformState(max(0.0, v_out), state.dyn.w)
+    telemetry = {"mode": mode, "v_cmd": v_out, "yaw_cmd": yaw_out,
+                 "w_tar": float(state.dyn.w[0]), "w_obs": float(state.dyn.w[1])}
+    return TickResult(ControlState(dyn, v_out, yaw_out), {"u_left": u_left, "u_right": u_right}, telemetry, mode)
+
+
+def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlSettings,
+                 rng: np.random.Generator | None = None) -> TickResult:
+    """One control tick (see module docstring). Never raises on bad data: it stops instead."""
+    if not (_finite(dt) and dt > 0.0):
+        return _stop(state, 1e-3, s, "error")
+    reason = _gate(inputs)
+    if reason is not None:
+        return _stop(state, dt, s, reason)
+    pose, scan = inputs.pose, inputs.scan
+    x, y, theta = float(pose["x"]), float(pose["y"]), float(pose["theta"])
+    tx, ty = (float(c) for c in np.asarray(inputs.plan["platform_target"], dtype=float))
+    d_tar = math.hypot(tx - x, ty - y)
+    psi_tar = math.atan2(ty - y, tx - x)
+    try:
+        obs = scan_to_obstacles(scan["ranges"], scan["angle_min"], scan["angle_increment"], scan["range_max"],
+                                theta, s.sector_width)
+        res = platform_step(state.dyn, theta, psi_tar, d_tar, True, obs.d, obs.psi, dt, s.params, rng)
+    except (ScanError, DynamicsError):
+        return _stop(state, dt, s, "error")
+
+    w_mobile = min(1.0, abs(float(inputs.weights["w_mobile"])))  # Eq. 1
+    v_des, yaw_des = w_mobile * res.v, w_mobile * res.phi_dot
+    front = obs.d[np.abs(obs.bearing) <= s.guard_half_angle]
+    d_front = float(front.min()) if front.size else math.inf
+    v_safe = math.sqrt(2.0 * s.a_max * max(d_front - s.stop_margin, 0.0)) if math.isfinite(d_front) else math.inf
+    v_des = min(v_des, v_safe)
+    v_out, yaw_out = _command(state, v_des, yaw_des, dt, s)
+    u_left, u_right = wheel_speeds(yaw_out, v_out)  # Eq. 9-12 of the limited, Eq. 1-scaled motion
+
+    d_min = float(obs.d.min()) if obs.d.size else -1.0
+    telemetry = {
+        "mode": "run", "w_tar": float(res.w[0]), "w_obs": float(res.w[1]),
+        "alpha_tar": float(res.alpha[0]), "alpha_obs": float(res.alpha[1]),
+        "gamma_tar_obs": float(res.gamma[0, 1]), "gamma_obs_tar": float(res.gamma[1, 0]),
+        "rho": res.rho, "phi": theta, "phi_dot": res.phi_dot, "v": res.v, "psi_tar": psi_tar, "d_tar": d_tar,
+        "n_obstacles": int(obs.d.size), "d_obs_min": d_min, "w_mobile": w_mobile,
+        "v_cmd": v_out, "yaw_cmd": yaw_out, "v_safe": v_safe if math.isfinite(v_safe) else -1.0,
+    }
+    return TickResult(ControlState(res.state, v_out, yaw_out), {"u_left": u_left, "u_right": u_right}, telemetry, "run")

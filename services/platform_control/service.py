@@ -1,0 +1,61 @@
+"""Platform control service shell: wires ``control_step`` to the runtime.
+
+Inputs: ``state/pose``, ``sensor/scan``, ``coord/plan``, ``coord/weights``.
+Outputs: ``cmd/wheels`` every tick (zeros while stopped), ``telemetry/platform_control/state``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from services.platform_control.control import INPUT_KEYS, ControlSettings, TickInputs, control_step, initial_state
+from shared.exceptions import SettingsError
+from shared.runtime import Input, Service, StepContext
+
+
+class PlatformControl(Service):
+    """mobman platform control: heading/speed dynamics (Eq. 8–21), wheels (Eq. 9–12), Eq. 1."""
+
+    name = "platform_control"
+    inputs = {key: Input() for key in INPUT_KEYS}
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--max-age", type=float, default=None,
+                            help="realtime: s after which an input is stale (default: 3 control periods)")
+        parser.add_argument("--sector-deg", type=float, default=5.0,
+                            help="scan beams grouped per obstacle, degrees (default 5)")
+
+    def __init__(self, settings):
+        super().__init__(settings)
+        args = settings.args
+        max_age = getattr(args, "max_age", None)
+        sector = getattr(args, "sector_deg", 5.0)
+        if max_age is not None and not max_age > 0.0:
+            raise SettingsError(f"--max-age {max_age}: must be > 0")
+        if not 0.1 <= sector <= 45.0:
+            raise SettingsError(f"--sector-deg {sector}: expected 0.1 .. 45")
+        self.inputs = {key: Input(max_age=max_age) for key in INPUT_KEYS}
+        self.control = ControlSettings(sector_width=math.radians(sector))
+        self.state = initial_state()
+        self.modes: dict[str, int] = {}
+
+    def _tick_inputs(self, ctx: StepContext) -> TickInputs:
+        return TickInputs(ctx.inputs["state/pose"], ctx.inputs["sensor/scan"], ctx.inputs["coord/plan"],
+                          ctx.inputs["coord/weights"], tuple(ctx.stale()))
+
+    def step(self, ctx: StepContext) -> dict[str, dict]:
+        result = control_step(self.state, self._tick_inputs(ctx), ctx.dt, self.control, ctx.rng)
+        self.state = result.state
+        self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
+        return {"cmd/wheels": result.wheels, "telemetry/platform_control/state": result.telemetry}
+
+    def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
+        # step raised (a bug): ramp down as for a stale input
+        inputs = TickInputs(None, None, None, None, ("error",))
+        result = control_step(self.state, inputs, ctx.dt, self.control)
+        self.state = result.state
+        return {"cmd/wheels": result.wheels}
+
+    def health_extra(self) -> dict:
+        return {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out}
