@@ -73,7 +73,9 @@ class Localization(Service):
         if args.lost_after_scans < 1:
             raise SettingsError(f"--lost-after-scans {args.lost_after_scans}: expected >= 1")
         self.params = LocalizerParams(lost_after_scans=args.lost_after_scans)
+        self.initial = (pose, std)
         self.state: LocalizerState = initial_state(pose, std)
+        self.last_tick: int | None = None
         self.last_scan_seq: int | None = None
         self.last_odom_stamp: float | None = None
         self.last_report: StepReport | None = None
@@ -105,6 +107,13 @@ class Localization(Service):
                            float(msg["angle_increment"]), float(msg["range_max"]))
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
+        if ctx.tick is not None and self.last_tick is not None and ctx.tick < self.last_tick:
+            # The simulator restarted: the platform is back at its start, and so is the filter.
+            log.info("clock went back from tick %d to %d: filter re-initialised", self.last_tick, ctx.tick)
+            self._drop("clock_restart")
+            self.state = initial_state(*self.initial)
+            self.last_scan_seq = self.last_odom_stamp = None
+        self.last_tick = ctx.tick
         odom, scan = self._odom(ctx), self._scan(ctx)
         if odom is None:
             self._drop("odom_missing")

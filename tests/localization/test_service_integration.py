@@ -97,3 +97,40 @@ def test_tracks_the_simulated_platform(bus, launch):
     assert np.abs(errors[:, 2]).max() < math.radians(1.5)
     assert last["tracking"] is True and last["lines_matched"] >= 2
     assert health["tracking"] is True
+
+
+def test_lost_track_shows_on_pose_and_health_and_garbage_is_dropped(bus, launch):
+    """Test-side producer: good scans, then blind ones (all no-returns) → tracking false; a malformed
+    scan in between is dropped by the runtime, and the service keeps stepping."""
+    from sim import sensors
+    from sim.world import World
+    from shared.scenario import DEFAULT_SCENARIO, load_scenario
+
+    log = TickLog()
+    bus.subscribe("state/pose", log.on_pose)
+    bus.subscribe("health/localization", log.on_health)
+    alive = {}
+    bus.watch_liveliness("alive/*", lambda suffix, up: alive.__setitem__(suffix.split("/", 1)[1], up))
+    loc = launch("services.localization", "--time-mode", "lockstep", "--lost-after-scans", "5")
+    wait_until(lambda: alive.get("localization"), timeout=20, what="alive/localization")
+    world = World.from_scenario(load_scenario(DEFAULT_SCENARIO), np.random.default_rng(0))
+    laser = sensors.LaserConfig()
+    good = sensors.scan_message(world, laser, np.random.default_rng(1))
+    blind = dict(good, ranges=np.full(laser.beams, laser.range_max))
+    odom = sensors.odom_message(world)
+    for tick in range(20):
+        stamp = tick * 0.05
+        bus.publish("clock", {"tick": tick, "dt": 0.05, "mode": "lockstep"}, stamp=stamp, tick=tick)
+        bus.publish("sensor/odom", odom, stamp=stamp, tick=tick)
+        if tick == 3:
+            bus.publish_bytes("sensor/scan", b"\x93\x01\x02\x03")  # a msgpack list, not a map
+        bus.publish("sensor/scan", good if tick < 5 else blind, stamp=stamp, tick=tick)
+        wait_until(lambda: tick in log.pose, timeout=10, what=f"state/pose of tick {tick}")
+    with log.lock:
+        tracking = [log.pose[t]["tracking"] for t in range(20)]
+        matched = [log.pose[t]["lines_matched"] for t in range(20)]
+    assert all(tracking[:9]) and not any(tracking[9:]), tracking
+    assert min(matched[:5]) >= 2 and max(matched[5:]) == 0
+    wait_until(lambda: log.health.get("tracking") is False, timeout=5, what="health/localization tracking false")
+    assert log.health["drops"].get("undecodable", 0) >= 1
+    assert loc.proc.poll() is None
