@@ -21,6 +21,7 @@ import socket
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +69,7 @@ class KrcEmulator:
         self.q_msr = self.krl_q.copy()
         self.seq = 0
         self._sent: dict[int, float] = {}  # seq -> monotonic send time, awaiting an answer
-        self.rtts: list[float] = []
+        self.rtts: deque[float] = deque(maxlen=100_000)  # the latest round trips, s
         self.cycles = 0
         self.misses = 0
         self.answers = 0
