@@ -15,8 +15,10 @@ from typing import NamedTuple
 import numpy as np
 
 # A key counts as silent (rate 0) when its last sample is older than this many
-# of its own mean periods: a stopped publisher drops to 0 Hz quickly.
+# of its own mean periods, and at least SILENT_MIN_S: a stopped publisher drops
+# to 0 Hz quickly, while a scheduling hiccup of a loaded machine does not.
 SILENT_PERIODS = 3.0
+SILENT_MIN_S = 0.5
 
 
 class KeyStats(NamedTuple):
@@ -70,7 +72,7 @@ def key_stats(times: np.ndarray, sizes: np.ndarray, now: float, window_s: float,
     span = float(t_in[-1] - t_in[0])
     if t_in.size >= 2 and span > 0.0:
         rate = (t_in.size - 1) / span
-        if age > SILENT_PERIODS / rate:
+        if age > max(SILENT_PERIODS / rate, SILENT_MIN_S):
             rate = 0.0
     return KeyStats(int(t_in.size), total, rate, rate * size_mean, size_mean, size_max, age)
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared.keystats import SILENT_PERIODS, KeyStats, KeyWindow, key_stats
+from shared.keystats import SILENT_MIN_S, SILENT_PERIODS, KeyStats, KeyWindow, key_stats
 
 
 def test_periodic_rate_and_bandwidth():
@@ -54,9 +54,15 @@ def test_stopped_publisher_goes_silent():
     t = np.arange(0.0, 5.0, 0.1)  # 10 Hz until t = 4.9
     live = key_stats(t, np.ones_like(t), now=5.0, window_s=2.0)
     assert live.rate_hz == pytest.approx(10.0)
-    late = key_stats(t, np.ones_like(t), now=4.9 + SILENT_PERIODS * 0.1 + 0.05, window_s=2.0)
+    # 3 periods (0.3 s) is below the floor: a 0.45 s hiccup still counts as live
+    hiccup = key_stats(t, np.ones_like(t), now=4.9 + 0.45, window_s=2.0)
+    assert hiccup.rate_hz == pytest.approx(10.0)
+    late = key_stats(t, np.ones_like(t), now=4.9 + SILENT_MIN_S + 0.05, window_s=2.0)
     assert late.rate_hz == 0.0 and late.bandwidth_Bps == 0.0
-    assert late.age_s == pytest.approx(SILENT_PERIODS * 0.1 + 0.05)
+    assert late.age_s == pytest.approx(SILENT_MIN_S + 0.05)
+    slow = np.arange(0.0, 10.0, 1.0)  # 1 Hz: silent after 3 periods
+    assert key_stats(slow, np.ones_like(slow), now=9.0 + 2.9, window_s=5.0).rate_hz == pytest.approx(1.0)
+    assert key_stats(slow, np.ones_like(slow), now=9.0 + SILENT_PERIODS + 0.1, window_s=5.0).rate_hz == 0.0
     gone = key_stats(t, np.ones_like(t), now=100.0, window_s=2.0)
     assert gone.count == 0 and gone.rate_hz == 0.0 and gone.age_s == pytest.approx(95.1)
 
