@@ -151,6 +151,7 @@ class Simulator:
         self.command_timeouts = {k: 0 for k in COMMAND_KEYS}
         self._render = None
         self._camera_warned = False
+        self._camera_failures = 0
         self._reliable: dict[str, zenoh.Publisher] = {}
 
     def health_extra(self) -> dict:
@@ -212,8 +213,15 @@ class Simulator:
         if self.sim.camera_every and w.tick % self.sim.camera_every == 0:
             render = self._camera_renderer()
             if render is not None:
-                image = render(w.scenario, w.objects, sensors.camera_pose(w), self.camera_rng)
-                self._publish("sensor/camera", sensors.camera_message(image))
+                try:
+                    image = render(w.scenario, w.objects, sensors.camera_pose(w), self.camera_rng)
+                except Exception:  # another module's bug must not stop the clock: count, log rarely
+                    self.node.health.count("camera_errors")
+                    self._camera_failures += 1
+                    if self._camera_failures <= 3 or self._camera_failures % 1000 == 0:
+                        log.exception("camera render failed (tick %d)", w.tick)
+                else:
+                    self._publish("sensor/camera", sensors.camera_message(image))
         events = w.drain_events()
         if self.sim.publish_truth:
             self._publish("truth/state", sensors.truth_state(w))

@@ -22,6 +22,8 @@ from sim import platform as platform_model
 # The gripper capsule may touch an object whose axis is this close to the tool centre point
 # (horizontally): the object is in the gripper's mouth, being grasped.
 GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
+# A task is placed when its object comes to rest this close to the place (DESIGN §6 success).
+PLACE_TOLERANCE = 0.05  # m
 
 
 def mover_positions(sc: Scenario, t: float) -> np.ndarray:
@@ -99,6 +101,7 @@ class World:
     in_contact: set[str] = field(default_factory=set)
     platform_contact: collisions.Contact = collisions.Contact(math.inf, "platform", "")
     arm_contact: collisions.Contact = collisions.Contact(math.inf, "arm", "")
+    placed_tasks: set[int] = field(default_factory=set)
     min_platform_clearance: float = math.inf
     min_arm_clearance: float = math.inf
     timed_out: bool = False
@@ -196,14 +199,32 @@ class World:
             self.counters.grasps += 1
             name = self.gripper.holding
             self.events.append({"kind": "grasp", "object": name, "position": self.objects[name].tolist(),
-                                "t": self.t})
+                                "task": self.open_task(name), "t": self.t})
         elif event == "release":
             self.counters.releases += 1
             pos = self.objects[held_before].copy()
             surfaces = [(lambda p, ob=ob: ob.footprint_distance(p), ob.height) for ob in self.scenario.obstacles]
             pos[2] = gripper_model.resting_height(pos[:2], float(pos[2]), surfaces)
             self.objects[held_before] = pos
-            self.events.append({"kind": "release", "object": held_before, "position": pos.tolist(), "t": self.t})
+            task = self.open_task(held_before)
+            event = {"kind": "release", "object": held_before, "position": pos.tolist(), "task": task, "t": self.t}
+            if task is not None:
+                error = float(np.linalg.norm(pos - self.scenario.tasks[task].place))
+                event["place_error_m"] = error
+                if error <= PLACE_TOLERANCE:
+                    self.placed_tasks.add(task)
+                    self.events.append(event)
+                    self.events.append({"kind": "placed", "task": task, "object": held_before,
+                                        "place_error_m": error, "t": self.t})
+                    return
+            self.events.append(event)
+
+    def open_task(self, name: str) -> int | None:
+        """Index of the first task picking ``name`` that is not placed yet (None if there is none)."""
+        for i, task in enumerate(self.scenario.tasks):
+            if task.pick == name and i not in self.placed_tasks:
+                return i
+        return None
 
     def _update_contacts(self) -> None:
         sc = self.scenario

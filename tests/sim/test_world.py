@@ -181,3 +181,26 @@ def test_arm_command_older_than_the_timeout_stops_the_arm():
     for _ in range(int(robot.COMMAND_TIMEOUT / DT) + 3):
         w.step(Commands(), DT)
     assert np.all(w.arm.qd == 0.0)
+
+
+def test_release_at_the_place_reports_the_task_placed():
+    data = base_dict()
+    w0 = World.from_scenario(build(data))
+    tcp = w0.tool_pose()[:3, 3]
+    # The task's place is on a low box right under the home tool point.
+    data["obstacles"].append({"shape": "box", "center": [float(tcp[0]), float(tcp[1])], "size": [0.16, 0.16],
+                              "height": 0.2})
+    data["objects"][0]["position"] = [float(tcp[0]), float(tcp[1]), float(tcp[2] - 0.2)]
+    data["tasks"] = [{"pick": "bottle", "place": [float(tcp[0]) + 0.03, float(tcp[1]), 0.2]}]
+    w = World.from_scenario(build(data))
+    for _ in range(3):
+        w.step(Commands(close=True), DT)
+    grasp = [e for e in w.drain_events() if e["kind"] == "grasp"]
+    assert grasp and grasp[0]["task"] == 0
+    w.step(Commands(close=False), DT)
+    events = w.drain_events()
+    release = next(e for e in events if e["kind"] == "release")
+    assert release["task"] == 0 and release["place_error_m"] == pytest.approx(0.03, abs=1e-9)
+    placed = [e for e in events if e["kind"] == "placed"]
+    assert placed and placed[0]["task"] == 0
+    assert w.open_task("bottle") is None
