@@ -7,16 +7,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.arm_control.exceptions import ArmConfigError
-from services.arm_control.obstacles import WorldObstacles
+from services.arm_control.obstacles import WorldObstacles, no_obstacles
 from shared import robot
 from shared.dynamics import ToolParams
 from shared.ik import SOLVERS, IKParams
-
-
-def _no_obstacles() -> WorldObstacles:
-    return WorldObstacles(
-        np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)), np.zeros((0, 2, 2)), True
-    )
 
 
 @dataclass(frozen=True)
@@ -70,7 +64,7 @@ class ArmConfig:
     tool: ToolParams = field(default_factory=ToolParams)
     ik: IKParams = field(default_factory=IKParams)
     q_home: np.ndarray = field(default_factory=lambda: np.array(robot.ARM_HOME, dtype=float))
-    obstacles: WorldObstacles = field(default_factory=_no_obstacles)
+    obstacles: WorldObstacles = field(default_factory=lambda: no_obstacles(floor=True))
     obstacle_cutoff: float = 0.6
     link_points: tuple[LinkPoint, ...] = DEFAULT_LINK_POINTS
     link_activation: float = 0.10

@@ -32,6 +32,8 @@ class WorldObstacles(NamedTuple):
         cyl: (C, 4) [cx, cy, radius, height] m.
         walls: (W, 2, 2) segment end points m, floor to ``WALL_HEIGHT``.
         floor: whether the plane z = 0 counts.
+        spheres: (S, 4) [x, y, z, radius] m; not in scenario files, for tests and
+            for objects a caller knows about.
     """
 
     box_center: np.ndarray
@@ -41,10 +43,17 @@ class WorldObstacles(NamedTuple):
     cyl: np.ndarray
     walls: np.ndarray
     floor: bool = True
+    spheres: np.ndarray = np.zeros((0, 4))
 
     @property
     def count(self) -> int:
-        return len(self.box_center) + len(self.cyl) + len(self.walls) + int(self.floor)
+        return len(self.box_center) + len(self.cyl) + len(self.walls) + int(self.floor) + len(self.spheres)
+
+
+def no_obstacles(floor: bool = False) -> WorldObstacles:
+    """An empty set (optionally just the floor)."""
+    return WorldObstacles(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)),
+                          np.zeros((0, 2, 2)), floor)
 
 
 def world_obstacles(sc: Scenario, floor: bool = True) -> WorldObstacles:
@@ -105,7 +114,7 @@ def _walls(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
 def obstacle_vectors(points_world, ob: WorldObstacles) -> np.ndarray:
     """Vectors n (P, K, 3) from each obstacle's closest point to each point (P, 3), world frame.
 
-    K = boxes + cylinders + walls (+ floor), in that order. A point inside a
+    K = boxes + cylinders + walls + spheres (+ floor), in that order. A point inside a
     solid gets the zero vector (distance 0), which the tool behaviours treat
     as the closest possible obstacle.
     """
@@ -117,6 +126,10 @@ def obstacle_vectors(points_world, ob: WorldObstacles) -> np.ndarray:
         parts.append(_cylinders(p, ob))
     if len(ob.walls):
         parts.append(_walls(p, ob))
+    if len(ob.spheres):
+        d = p[:, None, :] - ob.spheres[None, :, :3]
+        r = np.linalg.norm(d, axis=2, keepdims=True)
+        parts.append(d * np.maximum(1.0 - ob.spheres[None, :, 3:4] / np.maximum(r, 1e-12), 0.0))
     if ob.floor:
         floor = np.zeros((p.shape[0], 1, 3))
         floor[:, 0, 2] = np.maximum(p[:, 2], 0.0)

@@ -1,0 +1,248 @@
+"""The arm tick without a network: reaching, avoiding, retracting, singularities, safety stops.
+
+The plant is the simulator's joint model (``sim.arm.step_arm``), which clips and
+counts any command that breaks a velocity, acceleration or position limit, so
+"no limit violated" is checked by a model the controller does not share.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.arm_control.config import ArmConfig
+from services.arm_control.obstacles import no_obstacles
+from services.arm_control.step import ArmInputs, arm_step, base_in_world, initial_state, ramp_to_stop
+from shared import kinematics
+from shared.geometry import rotation_log
+from shared.ik import IKSolveError
+from sim.arm import ArmState as SimArm
+from sim.arm import step_arm
+
+DT = 0.05
+# A forward working posture: tool 0.55 m in front of the base, pointing down.
+START = np.array([0.0, -0.6, 0.0, 1.6, 0.0, -0.9, 0.0])
+POSE = np.array([1.0, 2.0, 0.3])  # platform pose in the world: targets are given in the world
+WORLD_T_BASE = base_in_world(POSE)
+
+
+def inputs(arm, target=None, w_acq=1.0, w_ret=0.0, **kw):
+    base = dict(dt=DT, q=arm.q, qd=arm.qd, joints_fresh=True, pose=POSE, tool_target=target, visual_servo=False,
+                stop=False, w_acquisition=w_acq, w_retract=w_ret, weights_fresh=True)
+    base.update(kw)
+    return ArmInputs(**base)
+
+
+def tool_world(q):
+    return WORLD_T_BASE @ kinematics.tool_pose(q)
+
+
+def run(config, arm, make_inputs, ticks, state=None, on_tick=None):
+    """Closed loop through the simulator's joint model; returns (arm, state, commands, clip count)."""
+    state = state or initial_state()
+    commands, clips = [], 0
+    for k in range(ticks):
+        state, out = arm_step(state, make_inputs(arm), config)
+        commands.append(out.qd)
+        arm, counts = step_arm(arm, out.qd, DT)
+        clips += sum(counts)
+        if on_tick is not None and on_tick(k, arm, out):
+            break
+    return arm, state, np.array(commands), clips
+
+
+def assert_within_limits(commands, q_trace=None):
+    assert np.all(np.isfinite(commands))
+    assert np.all(np.abs(commands) <= kinematics.VELOCITY_LIMITS + 1e-9)
+    jumps = np.abs(np.diff(np.vstack([np.zeros(7), commands]), axis=0))
+    assert np.all(jumps <= kinematics.ACCEL_LIMITS * DT + 1e-9)
+
+
+def pose_errors(q, target):
+    T = tool_world(q)
+    return np.linalg.norm(T[:3, 3] - target[:3, 3]), math.degrees(np.linalg.norm(rotation_log(target[:3, :3] @ T[:3, :3].T)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_reaches_random_reachable_targets_within_5mm_and_1deg(seed):
+    rng = np.random.default_rng(seed)
+    q_goal = np.clip(START + rng.uniform(-0.6, 0.6, 7), -0.8 * kinematics.JOINT_LIMITS, 0.8 * kinematics.JOINT_LIMITS)
+    target = tool_world(q_goal)
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+
+    def reached(k, arm, out):
+        e, r = pose_errors(arm.q, target)
+        return e < 0.001 and r < 0.2
+
+    arm, state, commands, clips = run(config, SimArm(START.copy(), np.zeros(7)), lambda a: inputs(a, target), 400, on_tick=reached)
+    e, r = pose_errors(arm.q, target)
+    assert e < 0.005 and r < 1.0, f"tool {e * 1000:.2f} mm, {r:.3f} deg from the target"
+    assert clips == 0
+    assert state.ik_failures == 0
+    assert_within_limits(commands)
+    assert np.all(np.abs(arm.q) < kinematics.JOINT_LIMITS)
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.4, 0.0), (-0.1, 0.3, 0.2)])
+def test_goes_around_a_sphere_between_tool_and_target(offset):
+    T0 = tool_world(START)
+    target = T0.copy()
+    target[:3, 3] += offset
+    centre, radius = (T0[:3, 3] + target[:3, 3]) / 2.0, 0.05  # right on the straight line
+    config = ArmConfig(obstacles=no_obstacles(floor=False)._replace(spheres=np.array([[*centre, radius]])), q_home=START)
+    clearance = []
+
+    def watch(k, arm, out):
+        clearance.append(np.linalg.norm(tool_world(arm.q)[:3, 3] - centre) - radius)
+
+    arm, state, commands, clips = run(config, SimArm(START.copy(), np.zeros(7)), lambda a: inputs(a, target), 600, on_tick=watch)
+    assert min(clearance) > 0.01, f"tool came within {min(clearance):.4f} m of the sphere"
+    e, _ = pose_errors(arm.q, target)
+    assert e < 0.005
+    assert clips == 0
+    assert_within_limits(commands)
+
+
+def test_without_avoidance_the_same_path_would_hit_the_sphere():
+    # The control of the test above: with the sphere left out the tool runs straight through it.
+    T0 = tool_world(START)
+    target = T0.copy()
+    target[:3, 3] += (0.0, 0.4, 0.0)
+    centre = (T0[:3, 3] + target[:3, 3]) / 2.0
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    closest = []
+    run(config, SimArm(START.copy(), np.zeros(7)), lambda a: inputs(a, target), 200,
+        on_tick=lambda k, arm, out: closest.append(np.linalg.norm(tool_world(arm.q)[:3, 3] - centre)))
+    assert min(closest) < 0.025, min(closest)  # inside the 5 cm sphere
+
+
+def test_retract_returns_home():
+    home = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0])  # robot.ARM_HOME
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=home)
+    arm, state, commands, clips = run(config, SimArm(START.copy(), np.zeros(7)),
+                                      lambda a: inputs(a, tool_world(START), w_acq=0.0, w_ret=1.0), 300)
+    np.testing.assert_allclose(arm.q, home, atol=1e-3)
+    assert np.linalg.norm(arm.qd) < 1e-3
+    assert clips == 0
+    assert_within_limits(commands)
+    # Eq. 33 bounds the retract speed by qd_max (norm).
+    assert np.max(np.linalg.norm(commands, axis=1)) <= config.tool.qd_max + 1e-9
+
+
+def test_singular_stretched_arm_gives_bounded_smooth_commands():
+    # Fully stretched (q = 0) and asked to go further up: the arm cannot, the commands must stay tame.
+    q0 = np.zeros(7)
+    target = tool_world(q0)
+    target[:3, 3] += (0.0, 0.0, 0.3)
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    arm, state, commands, clips = run(config, SimArm(q0.copy(), np.zeros(7)), lambda a: inputs(a, target), 200)
+    assert state.ik_failures == 0
+    assert clips == 0
+    assert_within_limits(commands)
+    assert np.max(np.abs(commands)) < 0.5  # nothing like the blow-up of a pseudo-inverse
+    # Smooth: the tick-to-tick change stays well under the acceleration limit.
+    assert np.max(np.abs(np.diff(commands, axis=0))) < 0.5 * kinematics.ACCEL_LIMITS[0] * DT
+
+
+def test_near_singular_wrist_target_is_still_reached():
+    q0 = np.array([0.3, -0.5, 0.2, 1.2, 0.0, 0.0, 0.0])  # wrist singular (q6 = 0)
+    q_goal = q0 + np.array([0.1, -0.1, 0.1, 0.1, 0.05, 0.2, 0.1])
+    target = tool_world(q_goal)
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    arm, state, commands, clips = run(config, SimArm(q0.copy(), np.zeros(7)), lambda a: inputs(a, target), 300)
+    e, r = pose_errors(arm.q, target)
+    assert e < 0.005 and r < 1.0
+    assert_within_limits(commands)
+
+
+def test_visual_servo_twist_drives_the_tool_with_orientation_held():
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    twist = np.array([0.0, 0.0, 0.03])  # 3 cm/s along the approach axis (tool z)
+    R0 = tool_world(START)[:3, :3]
+    arm, state, commands, clips = run(
+        config, SimArm(START.copy(), np.zeros(7)),
+        lambda a: inputs(a, None, visual_servo=True, marker_visible=True, marker_twist=twist), 60)
+    moved = tool_world(arm.q)[:3, 3] - tool_world(START)[:3, 3]
+    approach = R0[:, 2]
+    assert moved @ approach > 0.04  # 3 s at up to 3 cm/s, after the ramp-up
+    assert np.linalg.norm(moved - (moved @ approach) * approach) < 0.003
+    assert math.degrees(np.linalg.norm(rotation_log(tool_world(arm.q)[:3, :3] @ R0.T))) < 0.5
+
+
+def test_lost_marker_falls_back_to_the_cartesian_target():
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    target = tool_world(START)
+    target[:3, 3] += (0.05, 0.0, 0.0)
+    arm = SimArm(START.copy(), np.zeros(7))
+    state, out = arm_step(initial_state(), inputs(arm, target, visual_servo=True, marker_visible=False), config)
+    assert out.mode == "acquire"
+
+
+def _moving_state(config):
+    """A controller state with the arm moving at 1 rad/s on every joint."""
+    state = initial_state()
+    return state.__class__(qd_cmd=np.full(7, 1.0), w_tool=state.w_tool, started=True)
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        (dict(joints_fresh=False), "joints_stale"),
+        (dict(weights_fresh=False), "weights_stale"),
+        (dict(w_acquisition=None), "weights_stale"),
+        (dict(stop=True), "plan_stop"),
+        (dict(tool_target=np.full((4, 4), np.nan)), "non_finite_input"),
+    ],
+)
+def test_stale_stop_or_nan_ramps_the_arm_down_without_a_jump(change, reason):
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    state = _moving_state(config)
+    arm = SimArm(START.copy(), np.full(7, 1.0))
+    speeds = []
+    for _ in range(20):
+        state, out = arm_step(state, inputs(arm, tool_world(START), **change), config)
+        assert out.mode == "stop" and out.reason == reason
+        speeds.append(out.qd.copy())
+    speeds = np.array(speeds)
+    steps = np.abs(np.diff(np.vstack([np.full(7, 1.0), speeds]), axis=0))
+    assert np.all(steps <= kinematics.ACCEL_LIMITS * DT + 1e-12)  # ramped at the acceleration limit
+    assert np.all(speeds[-1] == 0.0)  # and stopped (1 rad/s needs 4 ticks at 5.2 rad/s²)
+    if reason in ("joints_stale", "weights_stale"):
+        assert state.stale_stops == 20
+    if reason == "non_finite_input":
+        assert state.nan_stops == 20
+
+
+def test_ik_failure_commands_zero_through_the_ramp_and_is_counted(monkeypatch):
+    import services.arm_control.step as step_module
+
+    def failing(problem, solver="box"):
+        raise IKSolveError("forced for the test", status="test", problem=problem)
+
+    monkeypatch.setattr(step_module, "solve_problem", failing)
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=START)
+    state = _moving_state(config)
+    arm = SimArm(START.copy(), np.full(7, 1.0))
+    state, out = arm_step(state, inputs(arm, tool_world(START)), config)
+    assert state.ik_failures == 1 and out.telemetry["ik_failures"] == 1
+    np.testing.assert_allclose(out.qd, 1.0 - kinematics.ACCEL_LIMITS * DT)  # toward zero, at the limit
+
+
+def test_fusion_eq2_scales_the_two_behaviours():
+    home = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0])
+    config = ArmConfig(obstacles=no_obstacles(floor=False), q_home=home)
+    # Near home Eq. 33 asks for lambda * dq = 0.05 rad/s per joint, inside the acceleration box.
+    arm = SimArm(home + 0.05, np.zeros(7))
+    state = initial_state()
+    full = arm_step(state, inputs(arm, None, w_acq=0.0, w_ret=1.0), config)[1].qd
+    half = arm_step(state, inputs(arm, None, w_acq=0.0, w_ret=0.5), config)[1].qd
+    none = arm_step(state, inputs(arm, None, w_acq=0.0, w_ret=0.0), config)[1].qd
+    np.testing.assert_allclose(full, -0.05 * config.tool.lambda_retract, atol=1e-12)
+    np.testing.assert_allclose(half, 0.5 * full, atol=1e-12)
+    np.testing.assert_allclose(none, 0.0, atol=1e-12)
+
+
+def test_ramp_to_stop_never_overshoots_zero():
+    qd = np.array([0.1, -0.1, 2.0, -2.0, 0.0, 0.26, -0.27])
+    out = ramp_to_stop(qd, 0.05, np.full(7, 5.0))
+    np.testing.assert_allclose(out, [0.0, 0.0, 1.75, -1.75, 0.0, 0.01, -0.02], atol=1e-12)
