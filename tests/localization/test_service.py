@@ -103,3 +103,13 @@ def test_clock_restart_reinitialises_the_filter():
     svc.step(context(0))
     np.testing.assert_allclose(svc.state.mean, SC.robot.start)
     assert svc.dropped["clock_restart"] == 1
+
+
+def test_scenario_without_walls_is_refused(tmp_path):
+    from services.localization.exceptions import MapError
+
+    path = tmp_path / "open_field.toml"
+    path.write_text('name = "open"\nseed = 1\nmax_time = 10.0\nrate = 20.0\n[robot]\nstart = [0.0, 0.0, 0.0]\n')
+    load_scenario(path)  # a valid scenario ...
+    with pytest.raises(MapError):  # ... but nothing to localize against
+        make_service("--scenario", str(path))

@@ -134,3 +134,29 @@ def test_lost_track_shows_on_pose_and_health_and_garbage_is_dropped(bus, launch)
     wait_until(lambda: log.health.get("tracking") is False, timeout=5, what="health/localization tracking false")
     assert log.health["drops"].get("undecodable", 0) >= 1
     assert loc.proc.poll() is None
+
+
+def test_realtime_mode_on_latest_inputs(bus, launch):
+    """No clock: the service runs at its rate on the latest odom and scan, with no tick."""
+    from sim import sensors
+    from sim.world import World
+    from shared.scenario import DEFAULT_SCENARIO, load_scenario
+
+    poses = []
+    bus.subscribe("state/pose", lambda _k, m: poses.append(m))
+    alive = {}
+    bus.watch_liveliness("alive/*", lambda suffix, up: alive.__setitem__(suffix.split("/", 1)[1], up))
+    launch("services.localization", "--time-mode", "realtime", "--rate", "20")
+    wait_until(lambda: alive.get("localization"), timeout=20, what="alive/localization")
+    world = World.from_scenario(load_scenario(DEFAULT_SCENARIO), np.random.default_rng(0))
+    laser, rng = sensors.LaserConfig(), np.random.default_rng(1)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 2.0:
+        now = time.monotonic() - t0
+        bus.publish("sensor/odom", sensors.odom_message(world), stamp=now)
+        bus.publish("sensor/scan", sensors.scan_message(world, laser, rng), stamp=now)
+        time.sleep(0.05)
+    wait_until(lambda: len(poses) >= 10, timeout=5, what="state/pose in realtime")
+    last = poses[-1]
+    assert last["tick"] is None and last["tracking"] is True and last["lines_matched"] >= 2
+    assert math.hypot(last["x"] - 1.0, last["y"] - 3.0) < 0.02
