@@ -164,3 +164,14 @@ def test_python_m_sim_exits_2_on_bad_toml(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "sim", "--scenario", str(path)], capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2 and "(toml)" in proc.stderr
+
+
+@pytest.mark.parametrize("case,mutate,field_name,word", INVALID, ids=[c[0] for c in INVALID])
+def test_sim_main_returns_2_naming_the_field_for_every_case(tmp_path, capsys, case, mutate, field_name, word):
+    """Every invalid case through the same entry point as ``python -m sim`` (in process: fast)."""
+    from sim.service import main
+    path = tmp_path / f"{case}.toml"
+    path.write_text(to_toml(_broken(mutate)))
+    assert main(["--scenario", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: {field_name}: " in err and word in err
