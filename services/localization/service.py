@@ -3,7 +3,8 @@
 Inputs: sensor/odom, sensor/scan (lockstep: both of tick k). Outputs every step:
 state/pose (x, y, theta, cov 3×3, lines_matched, tracking), telemetry/localization/lines
 (per map line: gate counts, gate size, innovation, Mahalanobis distance, outcome) and
-telemetry/localization/filter (standard deviations, odometry status, scans without a match).
+telemetry/localization/filter (standard deviations, odometry status, scans without a match) and
+telemetry/localization/odometry (the dead-reckoning pose from the same odometry, for comparison).
 """
 
 from __future__ import annotations
@@ -33,6 +34,16 @@ log = logging.getLogger("mobman.localization")
 DEFAULT_INITIAL_STD = "0.2,0.2,5"  # m, m, deg: the start pose is known to about a hand's width
 
 
+def parse_on_off(text: str) -> bool:
+    """"on"/"off" (also true/false, 1/0, yes/no) for options that may come from the environment."""
+    value = str(text).strip().lower()
+    if value in ("on", "true", "1", "yes"):
+        return True
+    if value in ("off", "false", "0", "no"):
+        return False
+    raise SettingsError(f"{text!r}: expected on or off")
+
+
 def parse_triple(text: str, what: str) -> np.ndarray:
     """Three comma-separated finite numbers, e.g. "1.0,3.0,0.0". Raises SettingsError."""
     try:
@@ -56,6 +67,8 @@ class Localization(Service):
         parser.add_argument("--initial-pose", default=None, help="x,y,theta (m, m, rad); default: the scenario's robot.start")
         parser.add_argument("--initial-std", default=DEFAULT_INITIAL_STD,
                             help=f"standard deviations of the initial pose: x,y,theta (m, m, deg; default {DEFAULT_INITIAL_STD})")
+        parser.add_argument("--laser-updates", type=parse_on_off, default=True,
+                            help="on (default) or off: off publishes odometry alone on state/pose (for comparisons)")
         parser.add_argument("--lost-after-scans", type=int, default=LocalizerParams.lost_after_scans,
                             help="scans in a row without a matched line before tracking is declared lost")
 
@@ -75,6 +88,9 @@ class Localization(Service):
         self.params = LocalizerParams(lost_after_scans=args.lost_after_scans)
         self.initial = (pose, std)
         self.state: LocalizerState = initial_state(pose, std)
+        self.laser_updates = bool(args.laser_updates)
+        # Dead reckoning beside the filter, on telemetry: what odometry alone would say.
+        self.odometry_only: LocalizerState = initial_state(pose, std)
         self.last_tick: int | None = None
         self.last_scan_seq: int | None = None
         self.last_odom_stamp: float | None = None
@@ -112,9 +128,12 @@ class Localization(Service):
             log.info("clock went back from tick %d to %d: filter re-initialised", self.last_tick, ctx.tick)
             self._drop("clock_restart")
             self.state = initial_state(*self.initial)
+            self.odometry_only = initial_state(*self.initial)
             self.last_scan_seq = self.last_odom_stamp = None
         self.last_tick = ctx.tick
         odom, scan = self._odom(ctx), self._scan(ctx)
+        if not self.laser_updates:
+            scan = None
         if odom is None:
             self._drop("odom_missing")
         try:
@@ -128,6 +147,10 @@ class Localization(Service):
             self._drop("step_error")
             log.warning("localization step failed, estimate held: %s", exc)
             report = StepReport("held", 0, [], False)
+        try:
+            self.odometry_only, _ = localize_step(self.odometry_only, odom, None, self.lines, self.params)
+        except (LocalizationError, np.linalg.LinAlgError):
+            self._drop("odometry_only_error")
         self.last_report = report
         return self.outputs(report)
 
@@ -153,8 +176,10 @@ class Localization(Service):
             "odom_status": report.odom_status, "scans_without_match": int(st.scans_without_match),
             "inflated": bool(report.inflated), "narrow_gate_m": float(self.params.extraction.narrow_width),
         }
+        dr = self.odometry_only.mean
+        odometry = {"x": float(dr[0]), "y": float(dr[1]), "theta": float(dr[2])}
         return {"state/pose": pose, "telemetry/localization/lines": {"lines": lines},
-                "telemetry/localization/filter": filt}
+                "telemetry/localization/filter": filt, "telemetry/localization/odometry": odometry}
 
     def health_extra(self) -> dict:
         rep = self.last_report

@@ -1,6 +1,7 @@
 """Benchmark and accuracy figures of the localization (paper §III-E), pure (no network).
 
 Run: /work/main/.venv/bin/python tests/bench/bench_localization.py [--scenario FILE] [--beams 181|361]
+ or: ... bench_localization.py --live tcp/127.0.0.1:7447 [--robot mm1]   (beside a running `mobman run`)
 
 Drives the simulator's own world model (sim.world: wheel slip, odometry noise, balance
 drift, movers; sim.sensors: ray-cast scans with noise and cm quantisation) along a
@@ -8,6 +9,10 @@ pick-and-place route of the scenario at its rate, and runs localize_step on ever
 Prints, for the EKF and for odometry alone (the same prediction without line updates):
 RMS and max position error and RMS heading error; then the update time per scan
 (p50/p99) and the ray caster's time per scan.
+
+With --live it joins a running mission instead and compares, tick by tick, truth/state with
+state/pose (the EKF) and telemetry/localization/odometry (dead reckoning on the same odometry)
+until the simulator's clock stops for 5 s.
 """
 
 from __future__ import annotations
@@ -107,12 +112,63 @@ def bench_cast(n: int = 2000):
     return np.array(times[50:])
 
 
+def live(endpoint: str, robot: str, max_wall: float) -> None:
+    """Error figures of a running mission, EKF beside odometry alone, matched by tick."""
+    import threading
+
+    from shared.bus import Bus, BusSettings
+
+    lock = threading.Lock()
+    by_key: dict[str, dict[int, dict]] = {"truth/state": {}, "state/pose": {}, "telemetry/localization/odometry": {}}
+    last_seen = [time.monotonic()]
+
+    def store(key):
+        def on_message(_suffix, msg):
+            if msg.get("tick") is not None:
+                with lock:
+                    by_key[key][msg["tick"]] = msg
+                    last_seen[0] = time.monotonic()
+        return on_message
+
+    t0 = time.monotonic()
+    with Bus(BusSettings(robot=robot, mode="client", connect=[endpoint]), name="bench_localization") as bus:
+        for key in by_key:
+            bus.subscribe(key, store(key))
+        while time.monotonic() - t0 < max_wall:
+            time.sleep(0.5)
+            with lock:
+                idle = time.monotonic() - last_seen[0]
+                n = len(by_key["truth/state"])
+            if n and idle > 5.0:
+                break
+    with lock:
+        ticks = sorted(set(by_key["truth/state"]) & set(by_key["state/pose"]) & set(by_key["telemetry/localization/odometry"]))
+        rows = [(by_key["truth/state"][t], by_key["state/pose"][t], by_key["telemetry/localization/odometry"][t]) for t in ticks]
+    if not rows:
+        print("no ticks with truth, pose and odometry telemetry received")
+        return
+    def errs(i):
+        out = np.array([[r[i]["x"] - r[0]["x"], r[i]["y"] - r[0]["y"], float(wrap_angle(r[i]["theta"] - r[0]["theta"]))] for r in rows])
+        return error_stats(out)
+    a, b = errs(1), errs(2)
+    path = sum(math.hypot(rows[k + 1][0]["x"] - rows[k][0]["x"], rows[k + 1][0]["y"] - rows[k][0]["y"]) for k in range(len(rows) - 1))
+    print(f"live {endpoint} robot {robot}: {len(rows)} ticks (ticks {ticks[0]}..{ticks[-1]}), platform path {path:.2f} m")
+    print(f"EKF:            rms position {a[0]:.4f} m, max {a[1]:.4f} m, rms heading {a[2]:.3f} deg")
+    print(f"odometry alone: rms position {b[0]:.4f} m, max {b[1]:.4f} m, rms heading {b[2]:.3f} deg")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     parser.add_argument("--beams", type=int, default=181, choices=(181, 361))
     parser.add_argument("--seeds", type=int, default=3, help="number of drives (seeds 0..n-1)")
+    parser.add_argument("--live", default=None, help="router endpoint of a running mission (mobman run)")
+    parser.add_argument("--robot", default="mm1")
+    parser.add_argument("--max-wall", type=float, default=1800.0, help="--live: stop listening after this many s")
     args = parser.parse_args()
+    if args.live:
+        live(args.live, args.robot, args.max_wall)
+        return
     all_times = []
     print(f"scenario {args.scenario}, {args.beams} beams, route {PAPER_ROUTE.tolist()}")
     print(f"{'seed':>4} {'ticks':>5} | {'EKF rms/max pos [m]':>20} {'rms head [deg]':>14} | "

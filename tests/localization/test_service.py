@@ -113,3 +113,21 @@ def test_scenario_without_walls_is_refused(tmp_path):
     load_scenario(path)  # a valid scenario ...
     with pytest.raises(MapError):  # ... but nothing to localize against
         make_service("--scenario", str(path))
+
+
+def test_dead_reckoning_telemetry_and_laser_updates_off():
+    on, off = make_service(), make_service("--laser-updates", "off")
+    with pytest.raises(SettingsError):
+        make_service("--laser-updates", "maybe")
+    world = World.from_scenario(SC, np.random.default_rng(1))
+    laser, rng = sensors.LaserConfig(), np.random.default_rng(2)
+    for tick in range(30):
+        odom = stamped("sensor/odom", sensors.odom_message(world), tick, tick)
+        scan = stamped("sensor/scan", sensors.scan_message(world, laser, rng), tick, tick)
+        out_on, out_off = on.step(context(tick, odom, scan)), off.step(context(tick, odom, scan))
+        world.step(Commands(wheels=(0.3, 0.4), qd=np.zeros(7), close=False), 0.05)
+    assert out_on["state/pose"]["lines_matched"] >= 2 and out_off["state/pose"]["lines_matched"] == 0
+    # with the laser off, state/pose is exactly the dead reckoning the other one reports on telemetry
+    for k in ("x", "y", "theta"):
+        assert out_off["state/pose"][k] == pytest.approx(out_on["telemetry/localization/odometry"][k])
+    assert out_on["state/pose"]["x"] != pytest.approx(out_off["state/pose"]["x"], abs=1e-6)
