@@ -1,0 +1,123 @@
+"""control_step without a network: safety gate, ramps, limits, Eq. 1 scaling."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.platform_control.control import ControlSettings, TickInputs, control_step, initial_state
+from shared import robot
+from shared.dynamics import body_velocity
+
+S = ControlSettings()
+DT = 0.05
+
+
+def scan(n=181, fill=8.0):
+    return {"ranges": np.full(n, fill), "angle_min": -math.pi / 2, "angle_increment": math.pi / (n - 1),
+            "range_max": 8.0}
+
+
+def inputs(target=(6.0, 0.0), w_mobile=1.0, pose=(0.0, 0.0, 0.0), stop=False, stale=(), ranges=None):
+    sc = scan()
+    if ranges is not None:
+        sc["ranges"] = ranges
+    plan = {"phase": "move", "platform_target": None if target is None else np.array(target, float),
+            "visual_servo": False, "stop": stop}
+    return TickInputs({"x": pose[0], "y": pose[1], "theta": pose[2]}, sc, plan, {"w_mobile": w_mobile}, stale)
+
+
+def drive(state, inp, n):
+    out = []
+    for _ in range(n):
+        r = control_step(state, inp, DT, S, np.random.default_rng(0))
+        state = r.state
+        out.append(r)
+    return state, out
+
+
+def motion(r):
+    return body_velocity(r.wheels["u_left"], r.wheels["u_right"])  # (yaw rate, v)
+
+
+def test_accelerates_within_limits_to_full_speed():
+    state, out = drive(initial_state(), inputs(), 200)
+    v = np.array([motion(r)[1] for r in out])
+    assert np.all(np.diff(v) <= robot.A_MAX * DT + 1e-9)
+    assert v.max() <= robot.V_MAX + 1e-9
+    assert v[-1] == pytest.approx(robot.V_MAX, abs=0.02)
+    assert all(r.mode == "run" for r in out)
+
+
+def test_turns_towards_the_target_within_yaw_limits():
+    state, out = drive(initial_state(), inputs(target=(0.0, 5.0)), 40)
+    yaw = np.array([motion(r)[0] for r in out])
+    assert yaw[-1] > 0.5  # target on the left: turn left
+    assert np.abs(yaw).max() <= robot.YAW_RATE_MAX + 1e-9
+    assert np.all(np.abs(np.diff(yaw)) <= robot.YAW_ACC_MAX * DT + 1e-9)
+
+
+@pytest.mark.parametrize("w", [0.0, 0.3, 1.0])
+def test_eq1_scales_the_motion_by_w_mobile(w):
+    _, out = drive(initial_state(), inputs(w_mobile=w), 200)
+    assert motion(out[-1])[1] == pytest.approx(w * robot.V_MAX, abs=0.02)
+
+
+@pytest.mark.parametrize("kind", ["stale", "nan_pose", "nan_scan", "nan_target", "stop", "no_target"])
+def test_bad_or_stale_input_ramps_to_a_stop_and_never_jumps(kind):
+    state, before = drive(initial_state(), inputs(target=(50.0, 0.0)), 200)  # at full speed
+    v_before = motion(before[-1])[1]
+    assert v_before == pytest.approx(robot.V_MAX, abs=1e-3)
+    bad = {
+        "stale": inputs(stale=("state/pose",)),
+        "nan_pose": inputs(pose=(float("nan"), 0.0, 0.0)),
+        "nan_scan": inputs(ranges=np.r_[np.full(180, 8.0), np.nan]),
+        "nan_target": inputs(target=(float("nan"), 1.0)),
+        "stop": inputs(stop=True),
+        "no_target": inputs(target=None),
+    }[kind]
+    state, out = drive(state, bad, 60)
+    v = np.array([motion(r)[1] for r in out])
+    assert v[0] == pytest.approx(v_before - robot.A_MAX * DT, abs=1e-9)  # ramped, not cut
+    assert np.all(np.diff(v) >= -robot.A_MAX * DT - 1e-9) and np.all(np.diff(v) <= 1e-12)
+    assert v[-1] == 0.0
+    assert out[-1].mode == {"nan_pose": "nan", "nan_scan": "nan", "nan_target": "nan"}.get(kind, kind)
+
+
+def test_missing_message_counts_as_stale():
+    inp = inputs()._replace(weights=None)
+    r = control_step(initial_state(), inp, DT, S)
+    assert r.mode == "stale" and r.wheels == {"u_left": 0.0, "u_right": 0.0}
+
+
+def test_motion_resumes_only_when_every_input_is_fresh():
+    state, _ = drive(initial_state(), inputs(), 100)
+    state, _ = drive(state, inputs(stale=("coord/weights",)), 60)
+    r = control_step(state, inputs(stale=("sensor/scan",)), DT, S)
+    assert motion(r)[1] == 0.0
+    state, out = drive(r.state, inputs(), 10)
+    v = [motion(x)[1] for x in out]
+    assert v[0] > 0 and v[0] <= robot.A_MAX * DT + 1e-9 and v[-1] > v[0]
+
+
+def test_braking_guard_keeps_the_stopping_distance():
+    # a wall 0.5 m in front of the footprint: speed must stay <= sqrt(2 a (d - margin))
+    n = 181
+    ranges = np.full(n, 8.0)
+    ranges[80:101] = 0.5 + robot.FOOTPRINT_RADIUS - robot.LASER_MOUNT[0]
+    state, out = drive(initial_state(), inputs(ranges=ranges), 100)
+    for r in out:
+        assert motion(r)[1] <= math.sqrt(2 * robot.A_MAX * (0.5 - S.stop_margin)) + 1e-9
+
+
+def test_telemetry_has_the_documented_fields_and_is_finite():
+    _, out = drive(initial_state(), inputs(), 3)
+    t = out[-1].telemetry
+    for key in ("w_tar", "w_obs", "alpha_tar", "alpha_obs", "gamma_tar_obs", "gamma_obs_tar", "rho", "phi",
+                "phi_dot", "v"):
+        assert math.isfinite(t[key])
+
+
+def test_bad_dt_stops():
+    r = control_step(initial_state(), inputs(), float("nan"), S)
+    assert r.mode == "error" and r.wheels == {"u_left": 0.0, "u_right": 0.0}
