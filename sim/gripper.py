@@ -7,7 +7,7 @@ The fingers close along the tool y axis; the tool z axis is the approach directi
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -96,7 +96,7 @@ def held_object_base(T_world_tool: np.ndarray, offset: np.ndarray) -> np.ndarray
     return (T_world_tool @ np.append(offset, 1.0))[:3]
 
 
-def resting_height(xy: np.ndarray, z: float, surfaces: list[tuple[callable, float]]) -> float:
+def resting_height(xy: np.ndarray, z: float, surfaces: list[tuple[Callable[[np.ndarray], float], float]]) -> float:
     """Height (m) a released object falls to: the highest surface top under its centre that is not
     above it (within 1 cm), else the floor. ``surfaces``: (footprint_distance(p) -> m, top m)."""
     best = 0.0
