@@ -114,9 +114,12 @@ def compose(docker_client, mobman_image, request):
     run_dir.mkdir(parents=True)
     project = ComposeProject(docker_client, run_dir, {})
     yield project
-    if request.node.rep_call.failed if hasattr(request.node, "rep_call") else False:
+    failed = getattr(request.node, "rep_call", None) is None or request.node.rep_call.failed
+    if failed:
         print(project.logs(200))
     project.down()
+    if not failed:  # a failed run's outputs stay in ./runs for a look
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 @pytest.hookimpl(hookwrapper=True)
