@@ -26,7 +26,7 @@ from services.arm_control.config import ArmConfig
 from services.arm_control.obstacles import nearby, obstacle_vectors
 from shared import kinematics, robot
 from shared.dynamics import DynamicsError, fuse_joint_velocities, retract_velocity, tool_step
-from shared.geometry import invert, rotation_log
+from shared.geometry import invert
 from shared.ik import IKError, PointTask, build_ik, solve_problem, velocity_box
 
 _N_TOOL = kinematics.N_JOINTS + 1  # index of the tool in joint_frames
@@ -225,23 +225,28 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
 
     link_tasks, link_clearance = _link_tasks(frames, n_links, config)
     ik_failures = state.ik_failures
+    box = None
     try:
         problem = build_ik(q, qd_prev, J, tool.nu_des, dt, config.ik, link_tasks)
+        box = problem.lower, problem.upper  # the same box bounds the fused command below
         qd_acq = solve_problem(problem, config.ik_solver)
     except IKError:
         qd_acq = np.zeros(7)  # the final box below ramps toward it
         ik_failures += 1
+    if box is None:
+        box = velocity_box(q, qd_prev, dt, config.ik.joint_limits, config.ik.velocity_limits, config.ik.accel_limits)
 
     qd_ret = retract_velocity(q, config.q_home, config.tool.lambda_retract, config.tool.qd_max)
     qd = fuse_joint_velocities(inputs.w_acquisition, qd_acq, inputs.w_retract, qd_ret)  # Eq. 2
-    box = velocity_box(q, qd_prev, dt, config.ik.joint_limits, config.ik.velocity_limits, config.ik.accel_limits)
-    qd = np.clip(qd, box.lower, box.upper)
+    qd = np.minimum(np.maximum(qd, box[0]), box[1])
     if not np.all(np.isfinite(qd)):
         return _stop(replace(state, ik_failures=ik_failures), inputs, config, "non_finite_command", "nan_stops")
 
     new_state = replace(state, qd_cmd=qd, w_tool=w_tool, hold_rotation=hold_rotation, started=True, ik_failures=ik_failures)
     dist_tool = np.sqrt(np.einsum("ki,ki->k", n_tool, n_tool))
-    rot_err = float(np.linalg.norm(rotation_log(T_des[:3, :3] @ T_cur[:3, :3].T))) if has_target else 0.0
+    # Rotation angle from the trace (cheaper than the full log, same number).
+    cos_err = (float(np.einsum("ij,ij->", T_des[:3, :3], T_cur[:3, :3])) - 1.0) / 2.0
+    rot_err = math.acos(max(-1.0, min(1.0, cos_err))) if has_target else 0.0
     tele = {
         "mode": mode,
         "reason": "",

@@ -31,7 +31,7 @@ def _as_finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != shape:
         raise IKInputError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise IKInputError(f"{name} must be finite, got {arr!r}")
     return arr
 

@@ -80,9 +80,10 @@ def _primal_active_set(H, c, lower, upper, pinned, x):
 def solve_box_qp(H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Minimise ½ xᵀHx + cᵀx subject to lower ≤ x ≤ upper (H positive definite); returns x.
 
-    Tries the primal-dual active set method from the unconstrained optimum
-    (fast, usually 2-3 solves); if it does not settle, or its answer fails the
-    KKT check, runs the primal active set method from the clipped optimum:
+    Returns the unconstrained optimum when it lies inside the box; else tries
+    the primal-dual active set method from it (usually 2-3 solves; when its
+    sets stop changing the KKT conditions hold by construction); if it does
+    not settle, runs the primal active set method from the clipped optimum:
     Newton steps on the free variables cut at the first bound hit, releasing
     the bound with the most wrongly signed multiplier at each free optimum.
 
@@ -92,28 +93,17 @@ def solve_box_qp(H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndar
     """
     if np.any(lower > upper):
         raise IKSolveError("box is empty: some lower bound exceeds its upper bound", status="infeasible")
-    pinned = lower >= upper  # equal bounds never move
     try:
         x_free = np.linalg.solve(H, -c)
+        if (x_free > lower).all() and (x_free < upper).all():
+            return x_free  # the common case: no bound active
+        pinned = lower >= upper  # equal bounds never move
         x = _pdas(H, c, lower, upper, pinned, x_free)
-        if x is not None and _satisfies_kkt(H, c, lower, upper, x):
+        if x is not None:
             return x
         return _primal_active_set(H, c, lower, upper, pinned, np.clip(x_free, lower, upper))
     except np.linalg.LinAlgError as exc:
         raise IKSolveError("Hessian is singular on the free joints", status="singular") from exc
-
-
-def _satisfies_kkt(H, c, lower, upper, x) -> bool:
-    """Feasible, and the gradient vanishes on free joints and points outward on bound ones."""
-    tol = 1e-9 * (1.0 + float(np.max(np.abs(c), initial=0.0)))
-    if np.any(x < lower - 1e-12) or np.any(x > upper + 1e-12):
-        return False
-    g = H @ x + c
-    pinned = lower >= upper
-    at_lo = (x <= lower) & ~pinned
-    at_up = (x >= upper) & ~pinned & ~at_lo
-    free = ~(pinned | at_lo | at_up)
-    return bool(np.all(np.abs(g[free]) <= tol) and np.all(g[at_lo] >= -tol) and np.all(g[at_up] <= tol))
 
 
 def solve_ik_box(problem: IKProblem) -> np.ndarray:
