@@ -116,6 +116,8 @@ def live(endpoint: str, robot: str, max_wall: float) -> None:
     """Error figures of a running mission, EKF beside odometry alone, matched by tick."""
     import threading
 
+    import zenoh
+
     from shared.bus import Bus, BusSettings
 
     lock = threading.Lock()
@@ -131,7 +133,16 @@ def live(endpoint: str, robot: str, max_wall: float) -> None:
         return on_message
 
     t0 = time.monotonic()
-    with Bus(BusSettings(robot=robot, mode="client", connect=[endpoint]), name="bench_localization") as bus:
+    bus = Bus(BusSettings(robot=robot, mode="client", connect=[endpoint]), name="bench_localization")
+    for attempt in range(60):  # the mission's router may still be starting
+        try:
+            bus.open()
+            break
+        except zenoh.ZError as exc:  # nothing listens yet
+            if attempt == 59:
+                raise SystemExit(f"cannot reach {endpoint}: {exc}")
+            time.sleep(0.5)
+    try:
         for key in by_key:
             bus.subscribe(key, store(key))
         while time.monotonic() - t0 < max_wall:
@@ -141,6 +152,8 @@ def live(endpoint: str, robot: str, max_wall: float) -> None:
                 n = len(by_key["truth/state"])
             if n and idle > 5.0:
                 break
+    finally:
+        bus.close()
     with lock:
         ticks = sorted(set(by_key["truth/state"]) & set(by_key["state/pose"]) & set(by_key["telemetry/localization/odometry"]))
         rows = [(by_key["truth/state"][t], by_key["state/pose"][t], by_key["telemetry/localization/odometry"][t]) for t in ticks]
