@@ -35,7 +35,6 @@ from shared.robot import CAMERA_HEIGHT, CAMERA_WIDTH, MARKER_BAND_HEIGHT, camera
 WALL_HEIGHT = 2.5  # m, walls are drawn this high; above them is the ceiling colour
 FLOOR_TILE = 0.5  # m, floor tile edge
 NEAR = 0.01  # m, near clipping plane (camera z)
-MARKER_SUPERSAMPLE = 4  # the marker band is filled on a 4x finer grid: unbiased pixel area
 NOISE_SIGMA = 3.0  # grey levels, pixel noise (a Fire-i at indoor gain is about this noisy)
 BLUR_SIGMA = 0.6  # px, optics and Bayer interpolation
 LIGHT_DIR = np.array([0.3, -0.4, 0.87]) / np.linalg.norm([0.3, -0.4, 0.87])  # towards the light
@@ -104,14 +103,8 @@ class _Frame:
     def to_camera(self, pts_world: np.ndarray) -> np.ndarray:
         return pts_world @ self.T_inv[:3, :3].T + self.T_inv[:3, 3]
 
-    def polygon_mask(self, pts_world: np.ndarray, supersample: int = 1):
-        """(bbox slices, boolean mask, outline) of a world polygon's projection, clipped at NEAR.
-
-        None if unseen. ``fillPoly`` keeps every pixel its edges touch, which adds about half a
-        pixel all around; with ``supersample`` s > 1 the polygon is filled on an s-times finer
-        grid and a pixel is kept when at least half of it is covered, so the pixel count matches
-        the true projected area (used for the marker, whose area the servo measures).
-        """
+    def project_bbox(self, pts_world: np.ndarray):
+        """(bbox slices, pixel coordinates (N, 2)) of a world polygon clipped at NEAR; None if unseen."""
         cam = _clip_near(self.to_camera(pts_world))
         if len(cam) < 3:
             return None
@@ -122,18 +115,19 @@ class _Frame:
         v1 = min(int(math.ceil(uv[:, 1].max())) + 2, self.model.height)
         if u0 >= u1 or v0 >= v1:
             return None
+        return (slice(v0, v1), slice(u0, u1)), uv
+
+    def polygon_mask(self, pts_world: np.ndarray):
+        """(bbox slices, boolean mask, outline in 1/16 px) of a world polygon's projection; None if unseen."""
+        projected = self.project_bbox(pts_world)
+        if projected is None:
+            return None
+        region, uv = projected
+        v0, v1, u0, u1 = region[0].start, region[0].stop, region[1].start, region[1].stop
         local = np.round((uv - [u0, v0]) * 16.0).astype(np.int32)
-        region = (slice(v0, v1), slice(u0, u1))
-        if supersample <= 1:
-            mask = np.zeros((v1 - v0, u1 - u0), dtype=np.uint8)
-            cv2.fillPoly(mask, [local], 1, lineType=cv2.LINE_8, shift=4)
-            return region, mask.astype(bool), local
-        fine = np.zeros(((v1 - v0) * supersample, (u1 - u0) * supersample), dtype=np.uint8)
-        # Fine pixel j is centred at coarse coordinate (j + 0.5) / s - 0.5 (the INTER_AREA grid).
-        fine_pts = np.round(((uv - [u0, v0] + 0.5) * supersample - 0.5) * 16.0).astype(np.int32)
-        cv2.fillPoly(fine, [fine_pts], 255, lineType=cv2.LINE_8, shift=4)
-        coverage = cv2.resize(fine, (u1 - u0, v1 - v0), interpolation=cv2.INTER_AREA)
-        return region, coverage >= 128, local
+        mask = np.zeros((v1 - v0, u1 - u0), dtype=np.uint8)
+        cv2.fillPoly(mask, [local], 1, lineType=cv2.LINE_8, shift=4)
+        return region, mask.astype(bool), local
 
     def draw(self, region, mask: np.ndarray, depth: np.ndarray, colour: np.ndarray) -> None:
         """Write colour (mask pixels, 3) where depth is positive and nearer than the z-buffer."""
@@ -253,27 +247,37 @@ def _draw_box(frame: _Frame, obstacle) -> None:
         frame.draw(region, edge.astype(bool), depth - 1e-4, np.asarray(BOX_EDGE_BGR, dtype=np.float32))
 
 
-def _draw_cylinder_band(frame: _Frame, axis_xy, radius: float, z_low: float, z_high: float, colour,
-                        supersample: int = 1) -> None:
-    """The visible part of a vertical cylinder between two heights, shaded by its surface normal."""
-    if z_high <= z_low:
+def _draw_cylinder(frame: _Frame, axis_xy, radius: float, bands) -> None:
+    """The side of a vertical cylinder, ray-cast per pixel, coloured by height and shaded by normal.
+
+    bands: [(z_low, z_high, colour)] from bottom to top. Each pixel ray inside the bounding box
+    of the visible outline is intersected with the cylinder exactly; a pixel belongs to the
+    surface when its ray hits it at a height inside a band. Sampling at the pixel centre makes
+    the pixel count of every band (the marker's area) an unbiased estimate of its true area.
+    """
+    z_min, z_max = bands[0][0], bands[-1][1]
+    if z_max <= z_min:
         return
-    outline = visible_band_outline(axis_xy, radius, z_low, z_high, frame.eye)
-    filled = frame.polygon_mask(outline, supersample)
-    if filled is None:
+    axis_xy = np.asarray(axis_xy, dtype=float)
+    projected = frame.project_bbox(visible_band_outline(axis_xy, radius, z_min, z_max, frame.eye))
+    if projected is None:
         return
-    region, mask, _ = filled
+    region, _ = projected
     d = frame.world_rays(region)
-    offset = frame.eye[:2] - np.asarray(axis_xy, dtype=float)
+    offset = frame.eye[:2] - axis_xy
     a = d[..., 0] ** 2 + d[..., 1] ** 2
-    b = 2.0 * (d[..., :2] @ offset)
+    b = 2.0 * (d[..., :2] @ offset.astype(d.dtype))
     c = float(offset @ offset) - radius**2
-    disc = np.maximum(b * b - 4.0 * a * c, 0.0)  # the facets lie inside the circle: clamp rounding
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(a > 1e-12, (-b - np.sqrt(disc)) / (2.0 * a), np.inf)
-    hit_xy = frame.eye[:2] + t[..., None] * d[..., :2]
-    normal = np.concatenate([(hit_xy - axis_xy) / radius, np.zeros(t.shape + (1,))], axis=-1)
-    frame.draw(region, mask, t, _shade(colour, normal))
+    disc = b * b - 4.0 * a * c
+    hit = (disc >= 0.0) & (a > 1e-12)
+    with np.errstate(divide="ignore", invalid="ignore"):  # misses carry t = inf; they are masked out
+        t = np.where(hit, (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a), np.inf)
+        z = frame.eye[2] + t * d[..., 2]
+        hit_xy = frame.eye[:2] + t[..., None] * d[..., :2]
+        normal = np.concatenate([(hit_xy - axis_xy) / radius, np.zeros(t.shape + (1,))], axis=-1)
+    for z_low, z_high, colour in bands:
+        if z_high > z_low:
+            frame.draw(region, hit & (z >= z_low) & (z < z_high), t, _shade(colour, np.nan_to_num(normal)))
 
 
 def _draw_cap(frame: _Frame, axis_xy, radius: float, z: float, colour) -> None:
@@ -304,10 +308,9 @@ def _draw_object(frame: _Frame, base: np.ndarray, radius: float, height: float) 
     centre_z = marker_centre(base, height)[2]
     band_low, band_high = centre_z - MARKER_BAND_HEIGHT / 2.0, centre_z + MARKER_BAND_HEIGHT / 2.0
     top = base[2] + height
-    _draw_cylinder_band(frame, axis_xy, radius, base[2], max(band_low, base[2]), OBJECT_BODY_BGR)
-    _draw_cylinder_band(frame, axis_xy, radius, max(band_low, base[2]), min(band_high, top), MARKER_BGR,
-                        supersample=MARKER_SUPERSAMPLE)
-    _draw_cylinder_band(frame, axis_xy, radius, min(band_high, top), top, OBJECT_BODY_BGR)
+    band_low, band_high = max(band_low, base[2]), min(band_high, top)
+    _draw_cylinder(frame, axis_xy, radius, [(base[2], band_low, OBJECT_BODY_BGR), (band_low, band_high, MARKER_BGR),
+                                            (band_high, top, OBJECT_BODY_BGR)])
     _draw_cap(frame, axis_xy, radius, top, OBJECT_CAP_BGR)
 
 
@@ -338,7 +341,7 @@ def render_camera(
             _draw_box(frame, obstacle)
         elif _horizontal_distance(frame, obstacle.center) > obstacle.radius:
             centre = np.asarray(obstacle.center, dtype=float)
-            _draw_cylinder_band(frame, centre, obstacle.radius, 0.0, obstacle.height, PILLAR_BGR)
+            _draw_cylinder(frame, centre, obstacle.radius, [(0.0, obstacle.height, PILLAR_BGR)])
             _draw_cap(frame, centre, obstacle.radius, obstacle.height, PILLAR_BGR)
     for obj in scenario.objects:
         base = np.asarray(object_positions.get(obj.name, obj.position), dtype=float)
