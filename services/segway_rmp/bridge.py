@@ -26,6 +26,21 @@ COUNTER_NAMES = (
 )
 
 
+STATUS_EVERY = 10  # bursts per telemetry status message (10 Hz at the RMP's 100 Hz)
+
+
+def status_message(cycle: p.RmpCycle) -> dict:
+    """telemetry/segway_rmp/status: mode, batteries, torques, attitude, integrated yaw."""
+    return {
+        "operational_mode": cycle.operational_mode, "gain_schedule": cycle.gain_schedule,
+        "ui_battery_v": cycle.ui_battery, "base_battery_v": cycle.base_battery,
+        "torque_left_nm": cycle.torque_left, "torque_right_nm": cycle.torque_right,
+        "pitch_rate": cycle.pitch_rate, "roll": cycle.roll, "roll_rate": cycle.roll_rate,
+        "yaw": cycle.yaw, "dist_fore_aft": cycle.dist_fore_aft,
+        "cmd_velocity": cycle.cmd_velocity, "cmd_turn_counts": cycle.cmd_turn_counts,
+    }
+
+
 @dataclass(frozen=True)
 class RmpSettings:
     interface: str = "socketcan"
@@ -52,12 +67,11 @@ class RmpSettings:
 
 def wheel_command_to_counts(u_left: float, u_right: float, turn_scale: str) -> p.CommandCounts:
     """cmd/wheels (rev/s) -> 0x413 counts, within robot.V_MAX / YAW_RATE_MAX and the RMP's limits."""
-    v, w = p.wheels_to_body(u_left, u_right)
-    v = max(-robot.V_MAX, min(robot.V_MAX, v))
-    w = max(-robot.YAW_RATE_MAX, min(robot.YAW_RATE_MAX, w))
+    v_raw, w_raw = p.wheels_to_body(u_left, u_right)
+    v = max(-robot.V_MAX, min(robot.V_MAX, v_raw))
+    w = max(-robot.YAW_RATE_MAX, min(robot.YAW_RATE_MAX, w_raw))
     counts = p.command_counts(v, w, turn_scale)
-    clipped = counts.clipped or v != p.wheels_to_body(u_left, u_right)[0] or w != p.wheels_to_body(u_left, u_right)[1]
-    return p.CommandCounts(counts.velocity, counts.turn, clipped)
+    return p.CommandCounts(counts.velocity, counts.turn, counts.clipped or v != v_raw or w != w_raw)
 
 
 def open_can_bus(settings: RmpSettings) -> can.BusABC:
@@ -67,9 +81,11 @@ def open_can_bus(settings: RmpSettings) -> can.BusABC:
 
 
 class RmpBridge:
-    def __init__(self, settings: RmpSettings, on_odom: Callable[[dict], None], bus_factory: Callable[[], can.BusABC] | None = None) -> None:
+    def __init__(self, settings: RmpSettings, on_odom: Callable[[dict], None], bus_factory: Callable[[], can.BusABC] | None = None,
+                 on_status: Callable[[dict], None] | None = None) -> None:
         self.settings = settings
         self.on_odom = on_odom
+        self.on_status = on_status  # every STATUS_EVERY-th burst: the fields sensor/odom has no room for
         self.counters = {k: 0 for k in COUNTER_NAMES}
         self.device_lost = True
         self.reported_mode: int | None = None
@@ -128,6 +144,8 @@ class RmpBridge:
             self.reported_mode = result.cycle.operational_mode
             self.counters["odom"] += 1
             self.on_odom(p.odom_message(result.cycle))
+            if self.on_status is not None and self.counters["odom"] % STATUS_EVERY == 0:
+                self.on_status(status_message(result.cycle))
 
     def check_device(self, now: float) -> None:
         if not self.device_lost and now - self._last_rx > self.settings.device_timeout:

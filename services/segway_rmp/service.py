@@ -55,7 +55,10 @@ def run(settings, device: RmpSettings) -> None:
             node.health.count(f"odom_rejected_{exc.reason}")
         node.health.record_step(time.monotonic() - t0)  # loop_rate_hz = odometry rate
 
-    bridge = RmpBridge(device, publish_odom)
+    def publish_status(msg: dict) -> None:
+        node.bus.publish("telemetry/segway_rmp/status", msg)
+
+    bridge = RmpBridge(device, publish_odom, on_status=publish_status)
     with Node(settings, health_extra=bridge.health, announce=False) as node:
         node.bus.subscribe("cmd/wheels", lambda _k, m: bridge.set_command(m["u_left"], m["u_right"]))
         node.announce()

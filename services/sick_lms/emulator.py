@@ -20,6 +20,7 @@ import os
 import select
 import struct
 import sys
+import termios
 import threading
 import time
 import tty
@@ -32,6 +33,8 @@ from services.sick_lms import protocol as p
 MIRROR_HZ = {1.0: 75.0, 0.5: 32.0, 0.25: 32.0}  # scans/s the mirror allows per resolution
 PACE_CHUNK = 32  # bytes written between pacing sleeps: small enough to keep gaps << 35 ms
 POWER_ON_BAUD = 9600
+# termios speed codes -> baud; a pty master sees the speed the bridge set on the slave.
+TERMIOS_BAUD = {termios.B9600: 9600, termios.B19200: 19200, termios.B38400: 38400, termios.B500000: 500000}
 
 
 @dataclass
@@ -154,6 +157,7 @@ class LmsEmulator:
         self._next_free = 0.0  # monotonic time at which the line is free again
         self._rng = np.random.default_rng(1)
         self.scans_sent = 0
+        self.garbled_rx = 0  # bytes the host sent at a rate the device is not listening at
 
     # --- fault injection (thread-safe) ---
     def inject(self, command: str) -> None:
@@ -214,7 +218,16 @@ class LmsEmulator:
             baud = self.device.state.baud
         self._write_paced((bytes([p.ACK]) if ack else b"") + garbage + telegram, baud)
 
+    def host_baud(self) -> int | None:
+        """The rate the bridge set on its end of the pty (None if not a known LMS rate)."""
+        try:
+            return TERMIOS_BAUD.get(termios.tcgetattr(self._master)[4])
+        except termios.error:
+            return None
+
     def _write_paced(self, data: bytes, baud: int) -> None:
+        if self.host_baud() != baud:  # a rate mismatch reaches the host as noise
+            data = self._rng.integers(0, 256, len(data), dtype=np.uint8).tobytes()
         per_byte = 10.0 / baud
         for i in range(0, len(data), PACE_CHUNK):
             chunk = data[i : i + PACE_CHUNK]
@@ -241,6 +254,9 @@ class LmsEmulator:
                     chunk = b""  # slave closed: keep serving for the next opener
                     time.sleep(0.01)
                 if self.faults.stopped:
+                    continue
+                if chunk and self.host_baud() != self.device.state.baud:
+                    self.garbled_rx += len(chunk)  # the UART sees framing errors, no telegram
                     continue
                 for tg in self._stream.feed(chunk).telegrams:
                     self._answer(tg)

@@ -42,11 +42,19 @@ def test_joints_flow_cmd_arm_moves_stale_holds_and_loss_is_reported(bus, launch,
         assert np.all(np.abs(moved[still]) < 1e-5)
         assert np.all(np.sign(moved[~still]) == np.sign(qd[~still]))
         assert np.all(np.abs(moved[~still]) > 0.02) and np.all(np.abs(moved) <= np.abs(qd) * 1.0 + 1e-5)
-        # arm_control goes quiet: the bridge holds the position
+        # arm_control goes quiet: the bridge holds the position (messages still in flight on a loaded machine may land first)
         wait_until(lambda: health and health[-1]["hold_reason"] == "cmd/arm stale", 5, what="stale hold")
+
+        def settled():
+            q = np.array(emu.stats()["q_msr"])
+            time.sleep(0.25)
+            return np.allclose(emu.stats()["q_msr"], q, atol=1e-6)
+
+        wait_until(settled, 5, what="position held")
         held = np.array(emu.stats()["q_msr"])
         time.sleep(0.3)
         np.testing.assert_allclose(emu.stats()["q_msr"], held, atol=1e-6)
+        assert health[-1]["stale_command_cycles"] > 0
         wait_until(lambda: collector.last("sensor/joints")["qd"] is not None
                    and np.allclose(collector.last("sensor/joints")["qd"], 0.0, atol=1e-3), 5, what="qd back to zero")
         emu.send("drop 4")

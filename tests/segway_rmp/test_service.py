@@ -18,6 +18,7 @@ def test_wheels_to_can_odometry_back_stale_stop_and_device_loss(bus, launch, col
     health = []
     bus.subscribe("health/segway_rmp", lambda k, m: health.append(m))
     bus.subscribe("sensor/odom", collector)
+    bus.subscribe("telemetry/segway_rmp/status", collector)
     with EmulatorProcess("services.segway_rmp.emulator", "--turn-scale", "rad1024pi") as emu:
         bridge = launch("services.segway_rmp", "--time-mode", "realtime", "--slcan-open-wait", "0.1",
                         "--turn-scale", "rad1024pi",
@@ -34,6 +35,8 @@ def test_wheels_to_can_odometry_back_stale_stop_and_device_loss(bus, launch, col
         odom = collector.last("sensor/odom")
         assert odom["yaw_rate"] == pytest.approx(w, abs=0.02)
         assert odom["v_right"] > odom["v_left"] > 0 and odom["tick"] is None
+        status = collector.last("telemetry/segway_rmp/status")
+        assert status["operational_mode"] == p.OperationalMode.TRACTOR and status["base_battery_v"] == pytest.approx(72.0)
         # platform_control goes quiet: zero within the bridge's 0.2 s time-out, long before the RMP's own 0.4 s
         wait_until(lambda: emu.stats()["cmd_v_counts"] == 0, 2.0, what="zero command")
         wait_until(lambda: emu.stats()["v"] == 0.0, 3.0, what="base at rest")

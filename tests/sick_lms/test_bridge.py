@@ -114,3 +114,27 @@ def test_power_cycle_back_to_9600_is_recovered():
         wait_until(lambda: run.c["device_lost_events"] >= 1, what="silence noticed")
         run.wait_scans(3)
         assert emu.device.state.baud == 500000 and emu.device.state.streaming
+
+
+def test_bridge_restart_finds_a_scanner_already_at_the_target_rate():
+    with LmsEmulator() as emu:
+        with Running(emu) as run:
+            run.wait_scans(2)
+        assert emu.device.state.baud == 500000 and emu.device.state.streaming
+        with Running(emu) as run:  # a new bridge starts at 9600: garbage, no ACK, then the target rate
+            run.wait_scans(3)
+            assert run.c["timeouts"] + run.c["naks"] >= 3  # noise may hold a NAK byte
+            assert run.bridge.health()["baud"] == 500000
+        assert emu.garbled_rx > 0
+
+
+def test_a_bridge_that_forgets_to_switch_gets_only_noise():
+    with LmsEmulator() as emu:
+        emu.device.state.baud = 500000  # as if switched, but the host stays at 9600
+        emu.device.state.streaming = True
+        import serial
+
+        with serial.Serial(emu.path, 9600, timeout=0.3) as ser:
+            data = ser.read(2000)
+        events = p.TelegramStream().feed(data)
+        assert len(data) > 0 and not any(t.code == p.REPLY_SCAN for t in events.telegrams)
