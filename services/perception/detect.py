@@ -6,7 +6,7 @@ Pipeline (docs/perception.md gives the numbers and why):
    value >= val_min (hue and saturation do not change with the light level, so a brighter or
    darker scene keeps the marker).
 2. Morphological opening (removes isolated noise pixels), then closing (fills pinholes).
-3. Connected components; each with at least ``min_area`` pixels is a candidate and must pass
+3. Connected components; each with ``min_area`` to ``max_area`` pixels is a candidate and must pass
    the shape tests: solidity (pixels / pixels of the filled convex hull) >= ``min_solidity`` and the
    aspect ratio of its minimum-area rectangle <= ``max_aspect``. A band seen from any
    distance is a convex, moderately elongated patch; lines, rings and ragged patches fail.
@@ -40,6 +40,7 @@ class DetectorParams:
     open_px: int = 3  # opening kernel (px): removes specks of 1-2 px
     close_px: int = 5  # closing kernel (px): fills pinholes left by noise inside the marker
     min_area: int = 40  # px; the marker at ~1.2 m, farther than the servo ever starts
+    max_area: int = 25_000  # px, a third of the image: the band with the tool point on the axis is ~18 000
     min_solidity: float = 0.85  # a band's projection is convex: ~0.95-1.0
     max_aspect: float = 4.0  # a band of an object up to r = 0.08 m is at most ~4:1
 
@@ -129,7 +130,7 @@ def detect_marker(image: np.ndarray, params: DetectorParams = DetectorParams()) 
     valid = []
     for i in candidates:
         x, y, w, h, area = (int(s) for s in stats[i])
-        if area < params.min_area:
+        if not params.min_area <= area <= params.max_area:
             continue
         component = (labels[y : y + h, x : x + w] == i).astype(np.uint8)
         shape = shape_stats(component)

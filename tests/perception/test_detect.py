@@ -125,13 +125,18 @@ def draw_distractor(image, kind):
         cv2.circle(out, (250, 190), 35, green, 5)
     elif kind == "speck":  # a tiny green dot: too small
         cv2.circle(out, (40, 200), 3, green, -1)
+    elif kind == "poster":  # a solid green poster left of the bottle: convex, but far too large
+        marker = cv2.inRange(cv2.cvtColor(out, cv2.COLOR_BGR2HSV), (45, 100, 40), (75, 255, 255))
+        x, _, _, _ = cv2.boundingRect(marker)
+        assert (x - 10) * out.shape[0] > DetectorParams().max_area
+        out[:, : x - 10] = green
     elif kind == "L":  # an L-shaped green bracket
         cv2.rectangle(out, (20, 150), (90, 165), green, -1)
         cv2.rectangle(out, (20, 150), (35, 230), green, -1)
     return out
 
 
-@pytest.mark.parametrize("kind", ["line", "ring", "speck", "L"])
+@pytest.mark.parametrize("kind", ["line", "ring", "speck", "L", "poster"])
 def test_green_distractor_of_wrong_shape_or_size_is_ignored(kind):
     T = camera_at(0.4, 0.02, 0.0)
     expected = projected_marker(K, T, BOTTLE.position, BOTTLE.radius, BOTTLE.height)
