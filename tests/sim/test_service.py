@@ -69,7 +69,9 @@ def run_lockstep(bus, launch, collector, raw: list[bytes]):
     subs = [bus.subscribe_raw(key, lambda sample: raw.append(sample.payload.to_bytes())),
             bus.subscribe("sensor/scan", collector), bus.subscribe("sensor/camera", collector)]
     with Commander(bus):
-        proc = launch("sim", "--max-ticks", str(TICKS), "--wait-for", "test_commander", "--camera-every", "10")
+        # A generous command timeout: on a loaded machine a late answer must not turn into a zero command.
+        proc = launch("sim", "--max-ticks", str(TICKS), "--wait-for", "test_commander", "--camera-every", "10",
+                      "--command-timeout", "10")
         assert proc.proc.wait(120) == 0, proc.output()
     wait_until(lambda: len(raw) >= TICKS + 1, timeout=10, what="all truth/state messages")
     for sub in subs:
