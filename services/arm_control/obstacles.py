@@ -138,7 +138,3 @@ def obstacle_vectors(points_world, ob: WorldObstacles) -> np.ndarray:
         return np.zeros((p.shape[0], 0, 3))
     return np.concatenate(parts, axis=1)
 
-
-def nearby(n: np.ndarray, cutoff: float) -> np.ndarray:
-    """The rows of n (K, 3) shorter than ``cutoff`` m (far obstacles add nothing to Eq. 25-29)."""
-    return n[np.einsum("ki,ki->k", n, n) < cutoff * cutoff]

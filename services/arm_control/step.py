@@ -16,6 +16,7 @@ Order of a tick (docs/arm.md):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -23,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from services.arm_control.config import ArmConfig
-from services.arm_control.obstacles import nearby, obstacle_vectors
+from services.arm_control.obstacles import obstacle_vectors
 from shared import kinematics, robot
 from shared.dynamics import DynamicsError, fuse_joint_velocities, retract_velocity, tool_step
 from shared.geometry import invert
@@ -146,11 +147,20 @@ def _servo_target(T_cur: np.ndarray, twist_tool: np.ndarray, hold: np.ndarray, k
     return T
 
 
-def _link_tasks(frames: np.ndarray, n_by_point: np.ndarray, config: ArmConfig) -> tuple[list[PointTask], float]:
+@functools.lru_cache(maxsize=8)
+def _link_point_matrix(link_points) -> np.ndarray:
+    """(L, 9) weights that average frame origins into the link points (one matrix product a tick)."""
+    M = np.zeros((len(link_points), kinematics.N_JOINTS + 2))
+    for i, point in enumerate(link_points):
+        M[i, list(point.frames)] = 1.0 / len(point.frames)
+    return M
+
+
+def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, config: ArmConfig) -> tuple[list[PointTask], float]:
     """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m]."""
     tasks = []
     least = math.inf
-    for point, n in zip(config.link_points, n_by_point):
+    for point, p_base, n in zip(config.link_points, positions, n_by_point):
         dist = np.sqrt(np.einsum("ki,ki->k", n, n))
         clearance = dist - point.radius
         if clearance.size:
@@ -165,7 +175,6 @@ def _link_tasks(frames: np.ndarray, n_by_point: np.ndarray, config: ArmConfig) -
         speed = float(np.linalg.norm(push))
         if speed > config.link_speed_max:
             push *= config.link_speed_max / speed
-        p_base = frames[list(point.frames), :3, 3].mean(axis=0)
         tasks.append(PointTask(kinematics.point_jacobian(frames, point.link, p_base), push, config.link_weight))
     return tasks, least
 
@@ -199,16 +208,19 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     n_links = [np.zeros((0, 3)) for _ in config.link_points]
     T_des, has_target, mode = T_cur, False, "hold"
     hold_rotation = None
+    link_points = _link_point_matrix(config.link_points) @ frames[:, :3, 3]  # (L, 3) base frame
     if inputs.pose is not None:
         world_T_base = base_in_world(inputs.pose)
         base_T_world = invert(world_T_base)
         R_wb = world_T_base[:3, :3]
-        points = [T_cur[:3, 3]] + [frames[list(p.frames), :3, 3].mean(axis=0) for p in config.link_points]
-        points_world = np.array(points) @ R_wb.T + world_T_base[:3, 3]
-        n_world = obstacle_vectors(points_world, config.obstacles)  # (P, K, 3)
+        points = np.vstack([T_cur[:3, 3], link_points])
+        n_world = obstacle_vectors(points @ R_wb.T + world_T_base[:3, 3], config.obstacles)  # (P, K, 3)
         n_base = n_world @ R_wb  # vectors: rotate only (Rᵀ n for each row)
-        n_tool = nearby(n_base[0], config.obstacle_cutoff)
-        n_links = [nearby(n, config.link_activation + p.radius) for n, p in zip(n_base[1:], config.link_points)]
+        dist2 = (n_base * n_base).sum(axis=2)  # (P, K)
+        # Far solids add nothing to Eq. 25-29 or to the link tasks: keep the near ones only.
+        n_tool = n_base[0][dist2[0] < config.obstacle_cutoff ** 2]
+        reach2 = np.square(config.link_activation + np.array([p.radius for p in config.link_points]))
+        n_links = [n_base[i + 1][dist2[i + 1] < reach2[i]] for i in range(len(config.link_points))]
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
             T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
@@ -223,7 +235,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
         return _stop(state, inputs, config, "tool_dynamics_error", "nan_stops")
     w_tool = np.where(np.abs(tool.w) < config.w_floor, np.where(tool.w < 0.0, -config.w_floor, config.w_floor), tool.w)
 
-    link_tasks, link_clearance = _link_tasks(frames, n_links, config)
+    link_tasks, link_clearance = _link_tasks(frames, link_points, n_links, config)
     ik_failures = state.ik_failures
     box = None
     try:

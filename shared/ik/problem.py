@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from scipy.linalg import lapack
 
 from shared.ik.exceptions import IKInputError
 from shared.ik.limits import velocity_box
@@ -108,7 +109,10 @@ def nullspace_projector(J: np.ndarray, eps: float = 1e-6) -> np.ndarray:
     """
     JJt = J @ J.T
     JJt[np.diag_indices(J.shape[0])] += eps
-    return np.eye(J.shape[1]) - J.T @ np.linalg.solve(JJt, J)
+    _, X, info = lapack.dposv(JJt, J)
+    if info != 0:  # cannot happen for eps > 0 and finite J; fall back rather than fail the tick
+        X = np.linalg.lstsq(JJt, J, rcond=None)[0]
+    return np.eye(J.shape[1]) - J.T @ X
 
 
 def objective(problem: IKProblem, qd: np.ndarray) -> float:

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from services.arm_control.obstacles import WALL_HEIGHT, nearby, no_obstacles, obstacle_vectors, world_obstacles
+from services.arm_control.obstacles import WALL_HEIGHT, no_obstacles, obstacle_vectors, world_obstacles
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 
 
@@ -65,7 +65,3 @@ def test_sphere_and_inside_points():
     np.testing.assert_allclose(n[0, 0], [0.0, 0.0, 0.2], atol=1e-12)
     np.testing.assert_allclose(n[1, 0], [0.0, 0.0, 0.0], atol=1e-12)  # inside: distance 0
 
-
-def test_nearby_keeps_only_close_rows():
-    n = np.array([[0.1, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 0.5]])
-    np.testing.assert_allclose(nearby(n, 0.6), n[[0, 2]])

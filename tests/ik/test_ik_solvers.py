@@ -139,3 +139,10 @@ def test_point_task_moves_the_elbow_the_asked_way():
     elbow_v = Je @ qd
     assert elbow_v @ push > 0.5 * push @ push  # mostly does what the point task asks
     assert np.linalg.norm(jacobian(q) @ qd) < 0.1 * np.linalg.norm(elbow_v)  # in the tool's null space
+
+
+def test_indefinite_hessian_is_refused_by_the_fast_path():
+    H = np.diag([1.0, 1.0, 1.0, -1.0, 1.0, 1.0, 1.0])
+    problem = IKProblem(H, np.ones(7), -np.ones(7), np.ones(7))
+    with pytest.raises(IKSolveError, match="positive definite"):
+        solve_ik_box(problem)
