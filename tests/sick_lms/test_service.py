@@ -35,3 +35,4 @@ def test_scans_flow_device_loss_is_reported_and_zenoh_side_stays_alive(bus, laun
         wait_until(lambda: health[-1]["device_lost"] == 0, 10, what="device back in health")
     wait_until(lambda: health[-1]["device_lost"] == 1, 10, what="emulator process gone")
     assert bridge.proc.poll() is None
+
