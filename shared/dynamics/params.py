@@ -75,7 +75,7 @@ class PlatformParams:
     sigma_radius: float = robot.FOOTPRINT_RADIUS  # m
     lambda_obs_v: float = 1.0  # 1/s, Eq. 16 per obstacle
     v_min: float = 0.05  # m/s, Eq. 16: keep creeping so the heading can still turn
-    k_obs: float = 0.5  # 1/s, Eq. 16: v_max,i = k_obs * d_obs,i
+    k_obs: float = 0.35  # 1/s, Eq. 16: v_max,i = k_obs * d_obs,i (tuned in the closed loop)
     alpha_tar: float = 0.5  # Section III-C: +alpha_tar with a target, -alpha_tar without
     r_gain: float = 3.0  # Eq. 18 gain
     r_limit: float = 1.5  # Eq. 18, >= 1

@@ -41,8 +41,10 @@ def test_obstacle_heading_by_hand_and_wrapped():
 
 
 def test_obstacle_speed_by_hand():
+    p = PlatformParams(k_obs=0.5, v_min=0.05, lambda_obs_v=2.0)
     d = np.array([0.2, 1.0, 3.0])  # v_max,i = max(0.5 d, v_min) = 0.1, 0.5, 1.5
-    assert obstacle_speed_rates(0.6, d, P) == pytest.approx([-P.lambda_obs_v * 0.5, -P.lambda_obs_v * 0.1, 0.0])
+    assert obstacle_speed_rates(0.6, d, p) == pytest.approx([-2.0 * 0.5, -2.0 * 0.1, 0.0])
+    assert obstacle_speed_rates(0.6, [0.02], p) == pytest.approx([-2.0 * (0.6 - 0.05)])  # floor v_min
     assert obstacle_speed_rates(0.0, d, P) == pytest.approx(np.full(3, P.lambda_obs_v * P.v_min))  # v < v_min
 
 
