@@ -77,7 +77,9 @@ def wheel_command_to_counts(u_left: float, u_right: float, turn_scale: str) -> p
 def open_can_bus(settings: RmpSettings) -> can.BusABC:
     """The python-can bus the settings name (socketcan, slcan, virtual, ...)."""
     extra = {"sleep_after_open": settings.slcan_open_wait} if settings.interface == "slcan" else {}
-    return can.Bus(interface=settings.interface, channel=settings.channel, bitrate=settings.bitrate, **extra)
+    status_only = [{"can_id": p.CYCLE_FIRST, "can_mask": 0x7F8, "extended": False}]  # 0x400-0x407, in the kernel on socketcan
+    return can.Bus(interface=settings.interface, channel=settings.channel, bitrate=settings.bitrate,
+                   can_filters=status_only, **extra)
 
 
 class RmpBridge:
