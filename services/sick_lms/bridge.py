@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import serial
 
 from shared import robot
@@ -49,13 +50,18 @@ COUNTER_NAMES = (
 
 
 def scan_message(scan: p.Scan) -> dict:
-    """``sensor/scan`` fields (DESIGN §3) from a decoded scan."""
+    """``sensor/scan`` fields (DESIGN §3) from a decoded scan.
+
+    ``range_max`` is ``robot.LASER_RANGE_MAX`` (8 m), as in the simulator; farther
+    readings (and the mm mode's error codes near 8.19 m) are reported as range_max,
+    which downstream treats as "no return".
+    """
     angle_min, inc = p.scan_geometry(scan.ranges.size)
     return {
-        "ranges": scan.ranges,
+        "ranges": np.minimum(scan.ranges, robot.LASER_RANGE_MAX),
         "angle_min": angle_min,
         "angle_increment": inc,
-        "range_max": robot.LASER_RANGE_MAX if scan.unit_m == 0.01 else 80.0,
+        "range_max": robot.LASER_RANGE_MAX,
     }
 
 

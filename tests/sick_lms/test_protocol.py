@@ -107,3 +107,12 @@ def test_config_unit_byte():
     cfg = bytes(32)
     assert p.config_with_unit(cfg, p.UNIT_MM)[7] == 1
     assert p.request_write_config(p.config_with_unit(cfg, p.UNIT_MM))[4] == p.CMD_WRITE_CONFIG
+
+
+def test_scan_message_caps_ranges_at_the_robot_range_max():
+    from services.sick_lms.bridge import scan_message
+
+    counts = np.full(181, 1200, dtype=np.uint16)  # 12 m in cm
+    counts[0] = 250
+    msg = scan_message(p.decode_scan(p.encode_scan_data(counts)))
+    assert msg["range_max"] == 8.0 and msg["ranges"][0] == pytest.approx(2.5) and msg["ranges"][1] == 8.0
