@@ -140,3 +140,4 @@ class FriBridge:
                 self.counters["device_lost_events"] += 1
                 self.device_lost = True
                 self.reason = "controller silent"
+                self._q_cmd = None  # the arm may have been moved meanwhile: restart from its mirrored position

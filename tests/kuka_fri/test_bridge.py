@@ -119,7 +119,11 @@ def test_emulator_faults_are_counted_and_survived():
         run.emu.inject("stop")
         wait_until(lambda: run.bridge.device_lost, what="controller lost")
         assert c["device_lost_events"] == 1 and run.bridge.health()["device_lost"] == 1
+        assert run.bridge._q_cmd is None  # a returning controller is answered from its own position first
+        run.emu.krl_q = run.emu.krl_q + 0.1  # KRL moved the arm while FRI was down
+        run.emu.offset[:] = 0.0
         run.emu.inject("resume")
         n = c["answers"]
         wait_until(lambda: not run.bridge.device_lost and c["answers"] > n + 20, what="back")
         assert run.emu.stats()["bad_answers"] == 0
+        np.testing.assert_allclose(run.emu.last_command, run.emu.krl_q, atol=1e-5)  # no jump back to the old command
