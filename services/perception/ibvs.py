@@ -132,6 +132,8 @@ def servo_twist(
     R = camera_in_tool()[:3, :3] if R_tool_camera is None else np.asarray(R_tool_camera, dtype=float)
     twist = R @ twist_camera
     speed = float(np.linalg.norm(twist))
+    if not math.isfinite(speed):  # a degenerate area (e.g. 1e-320 px) overflowed: command nothing
+        return ServoOutput(ZERO_TWIST.copy(), error_u, error_v, 0.0, 0.0, 0.0, False, False)
     saturated = speed > params.max_speed
     if saturated:
         twist *= params.max_speed / speed

@@ -103,3 +103,17 @@ def test_servo_through_camera_and_detector_converges_kinematically():
     assert np.hypot(final[0], final[1]) < 0.005 and abs(final[2]) < 0.01
     norms = np.linalg.norm(errors, axis=1)
     assert all(b < a + 1e-4 for a, b in zip(norms[:40], norms[1:41]))  # no overshoot while converging
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(u=st.one_of(finite, st.just(float("nan"))), v=finite, area=st.one_of(st.floats(-10, 1e7), st.just(float("nan"))),
+       approach=st.booleans(), max_speed=st.floats(0.001, 1.0))
+def test_twist_is_always_finite_and_within_the_speed_limit(u, v, area, approach, max_speed):
+    out = servo_twist(u, v, area, DESIRED, K, ServoParams(max_speed=max_speed), approach=approach)
+    assert out.twist.shape == (3,) and np.all(np.isfinite(out.twist))
+    assert np.linalg.norm(out.twist) <= max_speed * (1 + 1e-9)
