@@ -140,3 +140,22 @@ def test_initial_state_validation():
         initial_state(np.array([1.0, 2.0]), INITIAL_STD)
     with pytest.raises(SettingsError):
         initial_state(np.array([1.0, 2.0, 0.0]), np.array([0.1, 0.0, 0.1]))
+
+
+def test_a_scan_from_somewhere_else_does_not_pull_the_estimate():
+    # A confident filter receives one scan taken 0.5 m and 10° away (a glitch, a wrong
+    # frame): the gates must reject it rather than jump.
+    rng = np.random.default_rng(8)
+    steps = simulate_drive(SC.robot.start, ROUTE, SC.segments(), SC.circles(), rng, 30)
+    state = initial_state(SC.robot.start, np.array([0.02, 0.02, math.radians(1.0)]))
+    state.last_dist = np.zeros(2)
+    state, _, _, _ = run_filter(steps[:20], state)
+    before = state.mean.copy()
+    from tests.localization.simdrive import noisy_scan
+
+    elsewhere = steps[20].truth + np.array([0.5, -0.3, math.radians(10.0)])
+    glitch = noisy_scan(elsewhere, SC.segments(), SC.circles(), rng)
+    state, rep = localize_step(state, steps[20].odom, glitch, LINES, PARAMS)
+    assert rep.lines_matched == 0
+    assert np.linalg.norm(pose_error(state.mean, steps[20].truth)[:2]) < 0.02
+    assert np.linalg.norm(state.mean[:2] - before[:2]) < 0.05  # moved by odometry only

@@ -158,5 +158,7 @@ def test_realtime_mode_on_latest_inputs(bus, launch):
         time.sleep(0.05)
     wait_until(lambda: len(poses) >= 10, timeout=5, what="state/pose in realtime")
     last = poses[-1]
-    assert last["tick"] is None and last["tracking"] is True and last["lines_matched"] >= 2
+    assert last["tick"] is None and last["tracking"] is True
+    # a step that finds no new scan (the producer is slower than the loop under load) predicts only
+    assert max(p["lines_matched"] for p in poses[-10:]) >= 2
     assert math.hypot(last["x"] - 1.0, last["y"] - 3.0) < 0.02

@@ -91,3 +91,43 @@ def test_room_scan_points_lie_on_the_walls():
         np.isclose(pts[:, 0], 0) | np.isclose(pts[:, 0], 8) | np.isclose(pts[:, 1], 0) | np.isclose(pts[:, 1], 6)
     )
     assert np.all(on_wall)
+
+
+def _brute_force(origin, heading, angle, segments, circles, range_max):
+    """One beam, one obstacle at a time, in plain Python: the reference for the vectorised caster."""
+    d = np.array([math.cos(heading + angle), math.sin(heading + angle)])
+    best = range_max
+    for a, b in segments:
+        e = b - a
+        den = d[0] * e[1] - d[1] * e[0]
+        if abs(den) < 1e-12:
+            continue
+        w = a - origin
+        t = (w[0] * e[1] - w[1] * e[0]) / den
+        s = (w[0] * d[1] - w[1] * d[0]) / den
+        if t > 1e-9 and 0.0 <= s <= 1.0:
+            best = min(best, t)
+    for cx, cy, r in circles:
+        oc = origin - np.array([cx, cy])
+        bb = d @ oc
+        disc = bb * bb - (oc @ oc - r * r)
+        if disc < 0:
+            continue
+        for t in (-bb - math.sqrt(disc), -bb + math.sqrt(disc)):
+            if t > 1e-9:
+                best = min(best, t)
+                break
+    return best
+
+
+def test_random_worlds_match_the_brute_force_reference():
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        segments = rng.uniform(-5, 5, (rng.integers(0, 12), 2, 2))
+        circles = np.column_stack([rng.uniform(-5, 5, (3, 2)), rng.uniform(0.1, 1.0, 3)])[: rng.integers(0, 4)]
+        origin, heading = rng.uniform(-1, 1, 2), rng.uniform(-math.pi, math.pi)
+        angles = np.linspace(-math.pi / 2, math.pi / 2, 37)
+        r = cast_scan(origin, heading, angles, segments, circles, 8.0)
+        expected = [_brute_force(origin, heading, a, segments, circles, 8.0) for a in angles]
+        np.testing.assert_allclose(r, expected, rtol=1e-9, atol=1e-9)
+        assert np.all((r > 0) & (r <= 8.0))
