@@ -129,11 +129,12 @@ def servo_twist(
             params.gain_depth * depth_error if approach else 0.0,
         ]
     )
+    if not np.all(np.isfinite(twist_camera)) or not math.isfinite(float(np.linalg.norm(twist_camera))):
+        # A degenerate area (e.g. 1e-320 px) overflowed the depth estimate: command nothing.
+        return ServoOutput(ZERO_TWIST.copy(), error_u, error_v, 0.0, 0.0, 0.0, False, False)
     R = camera_in_tool()[:3, :3] if R_tool_camera is None else np.asarray(R_tool_camera, dtype=float)
     twist = R @ twist_camera
     speed = float(np.linalg.norm(twist))
-    if not math.isfinite(speed):  # a degenerate area (e.g. 1e-320 px) overflowed: command nothing
-        return ServoOutput(ZERO_TWIST.copy(), error_u, error_v, 0.0, 0.0, 0.0, False, False)
     saturated = speed > params.max_speed
     if saturated:
         twist *= params.max_speed / speed
