@@ -57,7 +57,7 @@ def test_tracks_the_simulated_platform(bus, launch):
     bus.subscribe("state/pose", log.on_pose)
     bus.subscribe("truth/state", log.on_truth)
     bus.subscribe("health/localization", log.on_health)
-    loc = launch("services.localization", "--time-mode", "lockstep", "--initial-std", "0.05,0.05,2")
+    loc = launch("services.localization", "--time-mode", "lockstep", "--initial-std", "0.05,0.05,2", "--lockstep-timeout", "10")
     sim = launch("sim", "--time-mode", "lockstep", "--max-ticks", str(TICKS), "--camera-every", "0",
                  "--command-timeout", "1.0", "--wait-for", "localization")
     # Play the controllers: drive forward while turning gently, one command set per tick.
@@ -111,7 +111,8 @@ def test_lost_track_shows_on_pose_and_health_and_garbage_is_dropped(bus, launch)
     bus.subscribe("health/localization", log.on_health)
     alive = {}
     bus.watch_liveliness("alive/*", lambda suffix, up: alive.__setitem__(suffix.split("/", 1)[1], up))
-    loc = launch("services.localization", "--time-mode", "lockstep", "--lost-after-scans", "5")
+    # a long lockstep timeout: under load the service must wait for every scan, not step without it
+    loc = launch("services.localization", "--time-mode", "lockstep", "--lost-after-scans", "5", "--lockstep-timeout", "10")
     wait_until(lambda: alive.get("localization"), timeout=20, what="alive/localization")
     world = World.from_scenario(load_scenario(DEFAULT_SCENARIO), np.random.default_rng(0))
     laser = sensors.LaserConfig()
