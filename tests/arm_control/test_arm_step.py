@@ -246,3 +246,45 @@ def test_ramp_to_stop_never_overshoots_zero():
     qd = np.array([0.1, -0.1, 2.0, -2.0, 0.0, 0.26, -0.27])
     out = ramp_to_stop(qd, 0.05, np.full(7, 5.0))
     np.testing.assert_allclose(out, [0.0, 0.0, 1.75, -1.75, 0.0, 0.01, -0.02], atol=1e-12)
+
+
+FORWARD_HOME = np.array([0.0, -0.3, 0.0, 2.0, 0.0, -0.8, 0.0])  # tool 0.42 m in front of the base, pointing down
+
+
+def _approach_pose(position, approach_xy):
+    """Horizontal approach along approach_xy, fingers closing horizontally (tool x down)."""
+    a = np.array([approach_xy[0], approach_xy[1], 0.0]) / np.linalg.norm(approach_xy)
+    x = np.array([0.0, 0.0, -1.0])
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(a, x), a, position
+    return T
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_reaches_a_pregrasp_over_the_paper_table_from_a_forward_home(seed):
+    # The platform stands 0.78-0.95 m from the bottle (services/coordinator/grasping.py does so);
+    # the pre-grasp is 10 cm before the bottle's middle, 12 cm above the table top, with the
+    # paper scenario's table, box, pillar, walls and floor as obstacles.
+    from services.arm_control.obstacles import world_obstacles
+    from shared.scenario import DEFAULT_SCENARIO, load_scenario
+
+    sc = load_scenario(DEFAULT_SCENARIO)
+    bottle = sc.object("bottle").position
+    rng = np.random.default_rng(seed)
+    yaw, dist = rng.uniform(-0.4, 0.4), rng.uniform(0.78, 0.95)
+    pose = np.array([bottle[0] - dist * math.cos(yaw), bottle[1] - dist * math.sin(yaw), yaw + rng.uniform(-0.1, 0.1)])
+    approach = bottle[:2] - pose[:2]
+    grasp = bottle + np.array([0.0, 0.0, 0.12])
+    target = _approach_pose(grasp - 0.10 * np.append(approach / np.linalg.norm(approach), 0.0), approach)
+    config = ArmConfig(obstacles=world_obstacles(sc), q_home=FORWARD_HOME)
+    world_T_base = base_in_world(pose)
+    arm, state = SimArm(FORWARD_HOME.copy(), np.zeros(7)), initial_state()
+    clips = 0
+    for _ in range(300):
+        state, out = arm_step(state, inputs(arm, target, pose=pose), config)
+        arm, counts = step_arm(arm, out.qd, DT)
+        clips += sum(counts)
+    T = world_T_base @ kinematics.tool_pose(arm.q)
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 0.005
+    assert math.degrees(np.linalg.norm(rotation_log(target[:3, :3] @ T[:3, :3].T))) < 1.0
+    assert clips == 0 and state.ik_failures == 0
