@@ -17,9 +17,12 @@ from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 from .exceptions import PerceptionError
 from .ibvs import ServoParams
-from .step import DesiredCache, PerceptionConfig, marker_message, not_visible_report, perceive, telemetry_message
+from .step import (DesiredCache, PerceptionConfig, marker_message, not_visible_report, perceive, telemetry_message,
+                   validate_intrinsics)
 
 log = logging.getLogger("mobman.perception")
+
+DEFAULT_RADIUS = 0.03  # m, assumed when the scenario has no task (the bundled bottles' radius)
 
 
 class Perception(Service):
@@ -72,20 +75,21 @@ class Perception(Service):
     def step(self, ctx: StepContext) -> dict[str, dict]:
         camera = ctx.inputs["sensor/camera"]
         obj = self.target_object(ctx.inputs["coord/plan"])
-        radius = obj.radius if obj is not None else 0.03
+        radius = obj.radius if obj is not None else DEFAULT_RADIUS
         name = obj.name if obj is not None else None
         if camera is None or not ctx.fresh("sensor/camera"):
             self._count("camera_stale")
-            report = not_visible_report(self.desired.get(radius, camera["K"] if camera is not None else camera_matrix()))
+            report = not_visible_report(self.desired.get(radius, camera_matrix()))
         else:
-            desired = self.desired.get(radius, camera["K"])
             try:
-                report = perceive(camera["image"], camera["K"], desired, self.config)
+                K = validate_intrinsics(camera["K"])
+                report = perceive(camera["image"], K, self.desired.get(radius, K), self.config)
+                self._count("visible" if report.detection.visible else "not_visible")
             except PerceptionError as exc:
                 self._count("bad_image")
-                log.warning("image dropped: %s", exc)
-                report = not_visible_report(desired)
-            self._count("visible" if report.detection.visible else "not_visible")
+                if self.counts["bad_image"] <= 5 or self.counts["bad_image"] % 100 == 0:
+                    log.warning("frame dropped (%d so far): %s", self.counts["bad_image"], exc)
+                report = not_visible_report(self.desired.get(radius, camera_matrix()))
         return {
             "perception/marker": marker_message(report, name),
             "telemetry/perception/servo": telemetry_message(report),
@@ -94,7 +98,7 @@ class Perception(Service):
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         """After an unexpected error: nothing seen, zero twist (never a stale command)."""
         obj = self.target_object(None)
-        report = not_visible_report(self.desired.get(obj.radius if obj else 0.03, camera_matrix()))
+        report = not_visible_report(self.desired.get(obj.radius if obj else DEFAULT_RADIUS, camera_matrix()))
         return {"perception/marker": marker_message(report, obj.name if obj else None)}
 
     def health_extra(self) -> dict:

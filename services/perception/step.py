@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .detect import NOT_VISIBLE, Detection, DetectorParams, detect_marker
+from .exceptions import ImageError
 from .ibvs import DesiredFeatures, ServoOutput, ServoParams, desired_features, servo_twist
 
 
@@ -37,6 +38,20 @@ class MarkerReport(NamedTuple):
     desired: DesiredFeatures
     aligned: bool
     lateral_error: float  # m, estimated tool offset across the optical axis (0 when not visible)
+
+
+def validate_intrinsics(K) -> np.ndarray:
+    """K as a (3, 3) pinhole matrix with positive focal lengths and last row (0, 0, 1).
+
+    Raises:
+        ImageError: anything else (a zero focal length would make every feature infinite).
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        raise ImageError(f"intrinsics must be a finite 3x3 matrix, got shape {K.shape}")
+    if not (K[0, 0] > 1e-6 and K[1, 1] > 1e-6) or not np.allclose(K[2], [0.0, 0.0, 1.0]):
+        raise ImageError(f"intrinsics are not a pinhole matrix: {K.ravel().tolist()}")
+    return K
 
 
 def perceive(image: np.ndarray, K: np.ndarray, desired: DesiredFeatures, config: PerceptionConfig) -> MarkerReport:

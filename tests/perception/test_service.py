@@ -151,3 +151,13 @@ def test_realtime_service_stops_the_twist_when_frames_stop(bus, launch, collecto
     wait_until(lambda: len(collector.messages()) > n + 10, 10, what="more marker messages")
     last = collector.last()
     assert last["visible"] is False and np.array_equal(last["twist"], np.zeros(3))
+
+
+@pytest.mark.parametrize("K", [np.zeros((3, 3)), np.diag([280.0, 280.0, 0.0]), np.diag([-280.0, 280.0, 1.0])])
+def test_degenerate_intrinsics_drop_the_frame_and_count_it(K):
+    svc = service()
+    msg = validated(camera_msg(offset_pose((0.03, 0.0, -0.06))))
+    msg["K"] = K
+    marker = svc.step(ctx(msg))["perception/marker"]
+    assert marker["visible"] is False and np.array_equal(marker["twist"], np.zeros(3))
+    assert svc.counts["bad_image"] == 1
