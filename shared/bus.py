@@ -202,7 +202,7 @@ class Bus:
     def _publisher(self, suffix: str) -> zenoh.Publisher:
         pub = self._publishers.get(suffix)
         if pub is None:
-            control = suffix.startswith(("cmd/", "clock", "sensor/", "state/", "coord/", "perception/"))
+            control = suffix.startswith(("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/"))
             pub = self.session.declare_publisher(
                 self.key(suffix),
                 encoding=zenoh.Encoding.APPLICATION_MSGPACK if hasattr(zenoh.Encoding, "APPLICATION_MSGPACK") else None,

@@ -12,15 +12,18 @@ import math
 import numpy as np
 
 from shared import robot
+from shared.dynamics.params import PlatformParams
 from shared.scenario import Scenario
 
-# Horizontal distance from the platform origin to the grasp point. The shoulder is
-# ARM_MOUNT + 0.31 m up; at 0.62 m the wrist works well inside the LWR's reach and
-# the pre-grasp (PREGRASP_STANDOFF closer) is still comfortably ahead of the base.
-STAND_DISTANCE = 0.62  # m
-STAND_CLEARANCE = robot.FOOTPRINT_RADIUS + 0.08  # m, free space around a stand point
+# Horizontal distance from the platform origin to the grasp point. The stand point
+# must leave the platform's safety distance D_s to every obstacle, or the obstacle
+# behaviour keeps the platform from ever settling there; from 0.80 m (0.95 m when
+# the platform stops d_threshold_mobile short) a horizontal grasp at table height
+# puts the wrist 0.5-0.7 m from the shoulder, inside the LWR's 0.79 m.
+STAND_DISTANCE = 0.80  # m
+STAND_CLEARANCE = robot.FOOTPRINT_RADIUS + PlatformParams().safety_distance + 0.05  # m, free space around a stand point
 STAND_CANDIDATES = 72  # directions tried around the target (every 5 degrees)
-STAND_DISTANCE_MAX = 0.80  # m, the farthest stand point tried (a wide place box needs more room)
+STAND_DISTANCE_MAX = 1.00  # m, the farthest stand point tried (a wide place box needs more room)
 PLACE_DROP = 0.015  # m, the object is released this far above the place surface
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
 

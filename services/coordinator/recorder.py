@@ -34,8 +34,8 @@ SOURCES = {
     "state/pose": {"est_x": "x", "est_y": "y", "est_theta": "theta"},
     "coord/plan": {"phase": "phase"},
     "truth/state": {"true_x": "x", "true_y": "y", "true_theta": "theta"},
-    "telemetry/platform_control/weights": {"platform_w_tar": "w_tar", "platform_w_obs": "w_obs"},
-    "telemetry/arm_control/weights": {"arm_w_tar": "w_tar", "arm_w_obs": "w_obs"},
+    "telemetry/platform_control/state": {"platform_w_tar": "w_tar", "platform_w_obs": "w_obs"},
+    "telemetry/arm_control/tool": {"arm_w_tar": "w_tar", "arm_w_obs": "w_obs"},
 }
 
 

@@ -144,9 +144,11 @@ class Coordinator(Service):
             _, gamma = toplevel_competition(0.0, q, self.q_home, self.params)
             alpha = NO_TARGET_ALPHA
         comp = self.params.competition
-        self.w = integrate_competition(
+        # Eq. 3 is symmetric under w -> -w; noise can carry a weight through 0 while it
+        # is switched off. Folding to |w| keeps the published weights in [0, 1] (Fig. 6).
+        self.w = np.abs(integrate_competition(
             self.w, alpha, gamma, comp.tau, ctx.dt, max_substep=comp.max_substep, noise_std=comp.noise_std, rng=ctx.rng, w_floor=comp.w_floor
-        )
+        ))
         return {
             "coord/weights": self._weights_message(alpha, gamma, d_tar),
             "coord/plan": self._plan_message(plan, False, None),

@@ -117,7 +117,7 @@ class Progress:
             return
         self.last = now
         plan, truth = rec.last_plan or {}, rec.last_truth or {}
-        row = rec.rows.get(rec.max_tick, {})
+        row = rec.rows.get(rec.max_tick - 1, {})  # the newest tick whose weights are in
         task = plan.get("task")
         task_s = f"{task + 1}/{n_tasks} {plan.get('task_name') or ''}" if task is not None else "-"
         stop = " STOPPED(" + plan.get("stop_reason", "") + ")" if plan.get("stop") else ""
