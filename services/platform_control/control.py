@@ -70,8 +70,8 @@ class TickInputs(NamedTuple):
 
 class TickResult(NamedTuple):
     """state: next ControlState; wheels: the ``cmd/wheels`` payload; telemetry: numbers to plot;
-    mode: "run", or why the platform is ramping to a stop ("stale", "nan", "stop", "no_target",
-    "error")."""
+    mode: "run", or why the platform is ramping to a stop ("stale", "nan", "invalid" (empty scan),
+    "stop", "no_target", "error")."""
 
     state: ControlState
     wheels: dict
@@ -101,8 +101,11 @@ def _gate(inputs: TickInputs) -> str | None:
     pose, plan, weights, scan = inputs.pose, inputs.plan, inputs.weights, inputs.scan
     if not _finite(pose["x"], pose["y"], pose["theta"], weights["w_mobile"]):
         return "nan"
-    if not np.isfinite(np.asarray(scan["ranges"], dtype=float)).all():
+    ranges = np.asarray(scan["ranges"], dtype=float)
+    if not np.isfinite(ranges).all():
         return "nan"
+    if ranges.size == 0:
+        return "invalid"  # a scan without beams says nothing about what is in front
     target = plan.get("platform_target")
     if target is not None and not np.isfinite(np.asarray(target, dtype=float)).all():
         return "nan"

@@ -121,3 +121,8 @@ def test_telemetry_has_the_documented_fields_and_is_finite():
 def test_bad_dt_stops():
     r = control_step(initial_state(), inputs(), float("nan"), S)
     assert r.mode == "error" and r.wheels == {"u_left": 0.0, "u_right": 0.0}
+
+
+def test_a_scan_without_beams_stops():
+    r = control_step(initial_state(), inputs(ranges=np.empty(0)), DT, S)
+    assert r.mode == "invalid" and r.wheels == {"u_left": 0.0, "u_right": 0.0}
