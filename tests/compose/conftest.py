@@ -63,7 +63,7 @@ def mobman_image(docker_client) -> str:
 class ComposeProject:
     """One `docker-compose -p NAME` project of the root docker-compose.yml."""
 
-    def __init__(self, docker_client, run_dir: Path, env: dict[str, str]):
+    def __init__(self, docker_client, run_dir: Path, env: dict[str, str], extra_files: tuple[Path, ...] = ()):
         self.docker = docker_client
         self.name = "mmtest" + uuid.uuid4().hex[:8]
         self.router_port = free_port()
@@ -76,7 +76,8 @@ class ComposeProject:
             MOBMAN_RUN=run_dir.name,
         )
         self.env.update(env)
-        self.base = [*compose_command(), "-f", str(ROOT / "docker-compose.yml"), "-p", self.name]
+        files = [ROOT / "docker-compose.yml", *extra_files]
+        self.base = [*compose_command(), *[a for f in files for a in ("-f", str(f))], "-p", self.name]
 
     @property
     def router_endpoint(self) -> str:
@@ -96,6 +97,11 @@ class ComposeProject:
         if not found:
             raise AssertionError(f"no container for service {service!r} in project {self.name}")
         return found[0]
+
+    def health(self, service: str) -> str | None:
+        """Docker's health status of the service's container: starting, healthy, unhealthy."""
+        state = self.container(service).attrs["State"]
+        return state.get("Health", {}).get("Status")
 
     def network(self):
         return self.docker.networks.get(f"{self.name}_default")
