@@ -17,7 +17,7 @@ from shared.robot import LASER_MOUNT
 from .ekf import CHI2_2DOF_99, update_with_line
 from .exceptions import SettingsError
 from .lines import ExtractionParams, MapLine, extract_line, scan_points
-from .odometry import MotionNoise, predict_pose, wheel_increment
+from .odometry import DISTANCE_WRAP_SPAN, MotionNoise, predict_pose, wheel_increment
 
 RMP_WHEEL_SPEED_MAX = 3.6  # m/s, a little above the RMP200's 3.54 m/s top speed (PROTOCOLS.md)
 
@@ -29,6 +29,7 @@ class LocalizerParams:
     inflate_after_gated: a line found cleanly but rejected by the Mahalanobis gate this many scans in a
         row means the filter is over-confident (e.g. an initial error beyond the initial covariance):
         the covariance is multiplied by inflate_factor so the gate opens again.
+    odom_wrap_span [m]: distance of one wrap of the base's int32 wheel counters (RMP200 scale).
     lost_after_scans: this many consecutive scans without a matched line → not tracking.
     lost_position_std [m], lost_heading_std [rad]: a larger standard deviation → not tracking.
     """
@@ -39,6 +40,7 @@ class LocalizerParams:
     inflate_after_gated: int = 5
     inflate_factor: float = 2.0
     lost_after_scans: int = 20
+    odom_wrap_span: float = DISTANCE_WRAP_SPAN
     lost_position_std: float = 0.5
     lost_heading_std: float = math.radians(10.0)
 
@@ -121,7 +123,7 @@ def localize_step(
     if odom is not None:
         dist = np.asarray(odom.dist, dtype=float)
         max_step = RMP_WHEEL_SPEED_MAX * odom.dt + 0.02
-        inc = wheel_increment(last, dist, np.asarray(odom.speed, dtype=float) * odom.dt, max_step)
+        inc = wheel_increment(last, dist, np.asarray(odom.speed, dtype=float) * odom.dt, max_step, params.odom_wrap_span)
         mean, cov = predict_pose(mean, cov, inc, params.noise, odom.dt)
         last, odom_status = dist.copy(), inc.status
 

@@ -61,7 +61,13 @@ class MotionNoise(NamedTuple):
     jump_factor: float = 25.0
 
 
-def wheel_increment(prev: np.ndarray | None, curr: np.ndarray, fallback: np.ndarray, max_step: float) -> WheelIncrement:
+def wheel_increment(
+    prev: np.ndarray | None,
+    curr: np.ndarray,
+    fallback: np.ndarray,
+    max_step: float,
+    wrap_span: float = DISTANCE_WRAP_SPAN,
+) -> WheelIncrement:
     """Wheel increments (m) from two integrated readings [left, right].
 
     Args:
@@ -69,14 +75,16 @@ def wheel_increment(prev: np.ndarray | None, curr: np.ndarray, fallback: np.ndar
         curr: current (dist_left, dist_right) [m].
         fallback: (v_left, v_right) × dt [m], used when the difference is implausible.
         max_step: largest plausible increment of one wheel in one step [m].
+        wrap_span: distance of one int32 wrap [m] (RMP50/100: 2**32 / 40181 m). A wrong span
+            is not fatal: the step is then a "jump" and speed × dt stands in.
     """
     if prev is None:
         return WheelIncrement(0.0, 0.0, "first")
     d = np.asarray(curr, dtype=float) - np.asarray(prev, dtype=float)
     status = "ok"
-    wrapped = np.abs(d) > DISTANCE_WRAP_SPAN / 2.0
+    wrapped = np.abs(d) > wrap_span / 2.0
     if np.any(wrapped):
-        d = np.where(wrapped, d - np.sign(d) * DISTANCE_WRAP_SPAN, d)
+        d = np.where(wrapped, d - np.sign(d) * wrap_span, d)
         status = "wrap"
     if np.any(np.abs(d) > max_step):
         if np.all(np.abs(curr) < RESET_NEAR_ZERO):

@@ -86,3 +86,10 @@ def test_covariance_matches_monte_carlo_of_wheel_noise():
     out = np.array([predict_pose(mean, cov0, WheelIncrement(*s, "ok"), noise, DT).mean for s in samples])
     emp = np.cov(out.T)
     np.testing.assert_allclose(emp, pred.cov, rtol=0.1, atol=1e-9)
+
+
+def test_other_counter_scale_wraps_with_its_own_span_and_a_wrong_span_is_a_jump():
+    span_rmp100 = 2.0**32 / 40181.0
+    prev, curr = np.array([span_rmp100 / 2 - 0.01, 3.0]), np.array([-span_rmp100 / 2 + 0.01, 3.02])
+    assert wheel_increment(prev, curr, FALLBACK, 0.2, wrap_span=span_rmp100).status == "wrap"
+    assert wheel_increment(prev, curr, FALLBACK, 0.2).status == "jump"  # RMP200 span assumed
