@@ -8,6 +8,7 @@ a few microseconds). Joint states go to ``on_joints(msg)`` at ``publish_rate``;
 
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 import time
@@ -20,9 +21,11 @@ from services.kuka_fri import protocol as p
 from services.kuka_fri.commander import JointVelocityEstimator, decide_command
 from services.kuka_fri.exceptions import BadDatagram
 
+log = logging.getLogger("mobman.kuka_fri")
+
 COUNTER_NAMES = (
     "measurements", "answers", "bad_datagrams", "missing_frames", "late_datagrams",
-    "timeouts", "device_lost_events", "stale_command_cycles", "low_quality_cycles", "socket_errors",
+    "timeouts", "device_lost_events", "stale_command_cycles", "low_quality_cycles", "socket_errors", "callback_errors",
 )
 
 
@@ -99,7 +102,12 @@ class FriBridge:
         qd = self._qd.update(q, gap * _sample_time(m))
         if now - self._last_pub >= 1.0 / self.settings.publish_rate:
             self._last_pub = now
-            self.on_joints({"q": q, "qd": qd})
+            try:
+                self.on_joints({"q": q, "qd": qd})
+            except Exception:  # a failing publisher must never stop the answers
+                self.counters["callback_errors"] += 1
+                if self.counters["callback_errors"] in (1, 10, 100) or self.counters["callback_errors"] % 1000 == 0:  # rate-limited
+                    log.exception("publishing joints failed (%d so far)", self.counters["callback_errors"])
 
     def _check_timing(self, m: np.ndarray, now: float) -> int:
         """Count gaps and lateness; returns the sequence gap to the previous measurement (0: none)."""

@@ -9,6 +9,7 @@ stream resumes with zero.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -20,9 +21,11 @@ from shared import robot
 from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
 
+log = logging.getLogger("mobman.segway_rmp")
+
 COUNTER_NAMES = (
     "frames", "odom", "commands_sent", "malformed_frames", "missing_frames", "timeouts",
-    "device_lost_events", "stale_command_sends", "clipped_commands", "config_sends", "bus_errors",
+    "device_lost_events", "stale_command_sends", "clipped_commands", "config_sends", "bus_errors", "callback_errors",
 )
 
 
@@ -145,9 +148,17 @@ class RmpBridge:
         if result.cycle is not None:
             self.reported_mode = result.cycle.operational_mode
             self.counters["odom"] += 1
-            self.on_odom(p.odom_message(result.cycle))
+            self._deliver(self.on_odom, p.odom_message(result.cycle))
             if self.on_status is not None and self.counters["odom"] % STATUS_EVERY == 0:
-                self.on_status(status_message(result.cycle))
+                self._deliver(self.on_status, status_message(result.cycle))
+
+    def _deliver(self, callback: Callable[[dict], None], msg: dict) -> None:
+        try:
+            callback(msg)
+        except Exception:  # a failing publisher must never stop the command stream
+            self.counters["callback_errors"] += 1
+            if self.counters["callback_errors"] in (1, 10, 100) or self.counters["callback_errors"] % 1000 == 0:  # rate-limited
+                log.exception("publishing a status message failed (%d so far)", self.counters["callback_errors"])
 
     def check_device(self, now: float) -> None:
         if not self.device_lost and now - self._last_rx > self.settings.device_timeout:

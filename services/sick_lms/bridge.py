@@ -7,6 +7,7 @@ scan goes to ``on_scan(message_dict)``; counters live in ``self.counters``.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -43,9 +44,11 @@ class LmsSettings:
             raise ValueError(f"resolution {self.resolution} deg: the 180 deg variant has 1.0 or 0.5")
 
 
+log = logging.getLogger("mobman.sick_lms")
+
 COUNTER_NAMES = (
     "scans", "crc_errors", "garbage_bytes", "naks", "timeouts", "retries",
-    "malformed", "handshakes", "device_lost_events",
+    "malformed", "handshakes", "device_lost_events", "callback_errors",
 )
 
 
@@ -206,7 +209,12 @@ class LmsBridge:
                 continue
             self.counters["scans"] += 1
             self._last_scan = now
-            self.on_scan(msg)
+            try:
+                self.on_scan(msg)
+            except Exception:  # a failing publisher must never stop the device loop
+                self.counters["callback_errors"] += 1
+                if self.counters["callback_errors"] in (1, 10, 100) or self.counters["callback_errors"] % 1000 == 0:  # rate-limited
+                    log.exception("publishing a scan failed (%d so far)", self.counters["callback_errors"])
         if now - self._last_scan > self.settings.scan_timeout:
             self.counters["timeouts"] += 1
             self.counters["device_lost_events"] += 1

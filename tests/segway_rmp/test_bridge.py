@@ -132,3 +132,18 @@ def test_adapter_disappearing_is_survived():
         run.emu.close()  # the USB adapter is pulled: the pty goes away
         wait_until(lambda: run.bridge.device_lost and run.c["bus_errors"] + run.c["timeouts"] >= 1, what="loss noticed")
         assert run.thread.is_alive()
+
+
+def test_a_failing_publisher_is_counted_and_the_command_stream_goes_on():
+    transport, settings = virtual()
+    run = Running(transport, settings)
+
+    def broken(_msg):
+        raise RuntimeError("session closed")
+
+    run.bridge.on_odom = broken
+    with run:
+        wait_until(lambda: run.c["callback_errors"] >= 5, what="publisher failures counted")
+        n = run.c["commands_sent"]
+        wait_until(lambda: run.c["commands_sent"] > n + 5, what="commands go on")
+        assert run.thread.is_alive()
