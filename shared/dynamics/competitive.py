@@ -10,7 +10,8 @@ Conventions (public API):
 * ``tau``: a scalar or shape (n,), seconds.
 
 Integration scheme (``integrate_competition``): the step ``dt`` is cut into sub-steps of at
-most ``min(max_substep, tau/10)``. In each sub-step every w_b is advanced with the *exact* solution of its
+most ``min(max_substep, tau/10)`` (one step suffices, and is taken, when no behaviour is coupled
+or no weight moves more than 0.01 in dt <= max_substep). In each sub-step every w_b is advanced with the *exact* solution of its
 own equation with the other weights frozen (Jacobi splitting). Frozen, Eq. 3 is the
 Bernoulli equation  tau dw/dt = a w - alpha w^3,  a = alpha - sum gamma w'^2,  whose solution is
 
@@ -32,6 +33,7 @@ import numpy as np
 from shared.dynamics.exceptions import DynamicsError, ShapeError
 
 _SUBSTEP_PER_TAU = 0.1  # sub-steps of at most tau/10 keep the splitting error of the coupling ~1e-2
+_SINGLE_STEP_CHANGE = 0.01  # no weight moves more than this in the step: no sub-steps needed
 _MAX_EXPONENT = 60.0  # exp(60) ~ 1e26: w is then ~1e-13 of w0, far below anything meaningful
 
 
@@ -65,7 +67,30 @@ def competitive_rates(w, alpha, gamma, tau) -> np.ndarray:
     return out
 
 
-def integrate_competition(w, alpha, gamma, tau, dt: float, *, max_substep: float = 0.02,
+def _sweep(w: list, alpha: list, others: list, inv_tau: list, h: float) -> list:
+    """Every w_b advanced by h with the exact solution of its equation, the others frozen."""
+    exp, expm1, sqrt = math.exp, math.expm1, math.sqrt
+    new = []
+    for b, w0 in enumerate(w):
+        if w0 == 0.0:
+            new.append(0.0)
+            continue
+        a = alpha[b]
+        for j, g in others[b]:
+            a -= g * w[j] * w[j]
+        # exact solution of tau dw/dt = a w - alpha w^3 over h (see module docstring)
+        k = a * inv_tau[b]
+        x = -2.0 * k * h
+        if x > _MAX_EXPONENT:
+            x = _MAX_EXPONENT
+        gk = -expm1(x) / k if abs(x) > 1e-12 else 2.0 * h
+        denom = exp(x) + w0 * w0 * alpha[b] * inv_tau[b] * gk
+        # denom <= 0: finite-time blow-up of the frozen system, saturate
+        new.append(w0 / sqrt(denom) if denom > 0.0 else (1.0 if w0 > 0.0 else -1.0))
+    return new
+
+
+def integrate_competition(w, alpha, gamma, tau, dt: float, *, max_substep: float = 0.05,
                           noise_std: float = 0.0, rng: np.random.Generator | None = None,
                           w_floor: float = 0.0) -> np.ndarray:
     """Advance the weights of Eq. 3 by dt [s]; returns a new array (n,) with every w in [-1, 1].
@@ -85,33 +110,25 @@ def integrate_competition(w, alpha, gamma, tau, dt: float, *, max_substep: float
         raise DynamicsError(f"max_substep must be > 0, got {max_substep}")
     n = len(w)
     w = [min(1.0, max(-1.0, x)) for x in w]
-    h_max = min(max_substep, _SUBSTEP_PER_TAU * min(tau))
-    steps = max(1, math.ceil(dt / h_max - 1e-9)) if dt > 0.0 else 0
-    h = dt / steps if steps else 0.0
-    noise_scale = noise_std * math.sqrt(h) if rng is not None else 0.0
-    kicks = rng.standard_normal((steps, n)).tolist() if noise_scale > 0.0 else None
+    if dt == 0.0:
+        return np.array(w)
     inv_tau = [1.0 / t for t in tau]
     others = [[(j, gamma[j][b]) for j in range(n) if j != b and gamma[j][b] != 0.0] for b in range(n)]
-    exp, expm1, sqrt = math.exp, math.expm1, math.sqrt
+
+    # One exact step is exact when nothing couples, and accurate when the coupled weights barely
+    # move; otherwise sub-steps of at most min(max_substep, tau/10).
+    single = _sweep(w, alpha, others, inv_tau, dt)
+    coupled = [b for b in range(n) if others[b]]
+    if dt <= max_substep and (not coupled or max(abs(single[j] - w[j]) for j in range(n)) <= _SINGLE_STEP_CHANGE):
+        steps = 1
+    else:
+        h_max = min(max_substep, _SUBSTEP_PER_TAU * min(tau))
+        steps = max(1, math.ceil(dt / h_max - 1e-9))
+    h = dt / steps
+    noise_scale = noise_std * math.sqrt(h) if rng is not None else 0.0
+    kicks = rng.standard_normal((steps, n)).tolist() if noise_scale > 0.0 else None
     for step in range(steps):
-        new = []
-        for b in range(n):
-            w0 = w[b]
-            if w0 == 0.0:
-                new.append(0.0)
-                continue
-            a = alpha[b]
-            for j, g in others[b]:
-                a -= g * w[j] * w[j]
-            # exact solution of tau dw/dt = a w - alpha w^3 over h (see module docstring)
-            k = a * inv_tau[b]
-            x = -2.0 * k * h
-            if x > _MAX_EXPONENT:
-                x = _MAX_EXPONENT
-            gk = -expm1(x) / k if abs(x) > 1e-12 else 2.0 * h
-            denom = exp(x) + w0 * w0 * alpha[b] * inv_tau[b] * gk
-            # denom <= 0: finite-time blow-up of the frozen system, saturate
-            new.append(w0 / sqrt(denom) if denom > 0.0 else (1.0 if w0 > 0.0 else -1.0))
+        new = single if steps == 1 else _sweep(w, alpha, others, inv_tau, h)
         if kicks is not None:
             new = [x + noise_scale * e for x, e in zip(new, kicks[step])]
         w = [1.0 if x > 1.0 else (-1.0 if x < -1.0 else x) for x in new]

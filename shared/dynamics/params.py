@@ -26,7 +26,7 @@ class CompetitionParams:
     tau: float = 0.2
     noise_std: float = 0.01
     # Largest sub-step [s]; the coupled system is split per behaviour (see competitive.py).
-    max_substep: float = 0.02
+    max_substep: float = 0.05
     # Lowest |w| kept (0 = the paper's Eq. 3); see integrate_competition.
     w_floor: float = 0.0
 
