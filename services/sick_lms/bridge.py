@@ -48,7 +48,7 @@ log = logging.getLogger("mobman.sick_lms")
 
 COUNTER_NAMES = (
     "scans", "crc_errors", "garbage_bytes", "naks", "timeouts", "retries",
-    "malformed", "handshakes", "device_lost_events", "callback_errors",
+    "malformed", "handshakes", "device_lost_events", "callback_errors", "broken_telegrams",
 )
 
 
@@ -78,6 +78,7 @@ class LmsBridge:
         self._ser: serial.Serial | None = None
         self._stream = p.TelegramStream(expect_address=p.REPLY_ADDRESS_FLAG)
         self._last_scan = 0.0
+        self._last_byte = 0.0
 
     # --- health ---
     def health(self) -> dict:
@@ -99,6 +100,13 @@ class LmsBridge:
         assert self._ser is not None
         self._ser.timeout = timeout
         chunk = self._ser.read(max(1, self._ser.in_waiting))
+        now = time.monotonic()
+        if chunk:
+            self._last_byte = now
+        elif self._stream.pending and now - self._last_byte > p.INTER_BYTE_TIMEOUT:
+            # Judged only on an empty read: after our own thread was delayed, the read returns data instead.
+            self.counters["broken_telegrams"] += 1
+            self.counters["garbage_bytes"] += self._stream.discard_pending()
         ev = self._stream.feed(chunk)
         self.counters["crc_errors"] += ev.crc_errors
         self.counters["garbage_bytes"] += ev.garbage_bytes

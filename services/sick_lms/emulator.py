@@ -8,7 +8,7 @@ the emulator therefore mean what they would on the wire.
 
 Run as its own process: ``python -m services.sick_lms.emulator``. It prints
 ``READY <slave path>`` on stdout, then reads fault commands on stdin, one a line:
-``garbage N``, ``bad_crc N``, ``nak N``, ``drop N``, ``stop``, ``resume``, ``reset``,
+``garbage N``, ``bad_crc N``, ``nak N``, ``drop N``, ``truncate N``, ``stop``, ``resume``, ``reset``,
 ``quit``.
 """
 
@@ -33,6 +33,7 @@ from services.sick_lms import protocol as p
 MIRROR_HZ = {1.0: 75.0, 0.5: 32.0, 0.25: 32.0}  # scans/s the mirror allows per resolution
 PACE_CHUNK = 32  # bytes written between pacing sleeps: small enough to keep gaps << 35 ms
 POWER_ON_BAUD = 9600
+TRUNCATE_PAUSE = 0.05  # s of silence after a truncated telegram: beyond the 35 ms inter-byte limit
 # termios speed codes -> baud; a pty master sees the speed the bridge set on the slave.
 TERMIOS_BAUD = {termios.B9600: 9600, termios.B19200: 19200, termios.B38400: 38400, termios.B500000: 500000}
 
@@ -45,6 +46,7 @@ class Faults:
     bad_crc: int = 0  # telegrams to send with a wrong CRC
     nak: int = 0  # requests to answer with NAK only
     drop: int = 0  # telegrams (replies or scans) not sent at all
+    truncate: int = 0  # telegrams cut after half their bytes, then 50 ms of silence
     stopped: bool = False  # the device answers nothing and streams nothing
 
 
@@ -167,7 +169,7 @@ class LmsEmulator:
             return
         name, count = parts[0], int(parts[1]) if len(parts) > 1 else 1
         with self._lock:
-            if name in ("garbage", "bad_crc", "nak", "drop"):
+            if name in ("garbage", "bad_crc", "nak", "drop", "truncate"):
                 setattr(self.faults, name, getattr(self.faults, name) + count)
             elif name == "stop":
                 self.faults.stopped = True
@@ -215,8 +217,14 @@ class LmsEmulator:
             elif f.bad_crc and telegram:
                 f.bad_crc -= 1
                 telegram = telegram[:-2] + bytes([telegram[-2] ^ 0xFF, telegram[-1]])
+            pause = 0.0
+            if f.truncate and telegram:
+                f.truncate -= 1
+                telegram, pause = telegram[: len(telegram) // 2], TRUNCATE_PAUSE
             baud = self.device.state.baud
         self._write_paced((bytes([p.ACK]) if ack else b"") + garbage + telegram, baud)
+        if pause:
+            time.sleep(pause)
 
     def host_baud(self) -> int | None:
         """The rate the bridge set on its end of the pty (None if not a known LMS rate)."""

@@ -20,6 +20,7 @@ NAK = 0x15
 HOST_ADDRESS = 0x00
 REPLY_ADDRESS_FLAG = 0x80
 MAX_LEN = 812  # largest payload the scanner sends (CMD + data + status)
+INTER_BYTE_TIMEOUT = 0.035  # s; a longer silence inside a telegram means it is broken
 REPLY_OFFSET = 0x80  # a reply's code is the request's + 0x80
 UNKNOWN_COMMAND_REPLY = 0x92
 
@@ -136,6 +137,12 @@ class TelegramStream:
 
     def reset(self) -> None:
         self._buf.clear()
+
+    def discard_pending(self) -> int:
+        """Drop a telegram begun but not finished (the line went quiet mid-telegram); returns the bytes dropped."""
+        n = len(self._buf)
+        self._buf.clear()
+        return n
 
     @property
     def pending(self) -> int:

@@ -82,6 +82,16 @@ def test_garbage_and_bad_crc_are_counted_and_streaming_goes_on():
         assert run.c["handshakes"] == 1  # no reconnection was needed
 
 
+def test_telegram_broken_off_mid_way_is_dropped_after_35_ms_of_silence():
+    with LmsEmulator() as emu, Running(emu) as run:
+        run.wait_scans(2)
+        emu.inject("truncate 2")
+        wait_until(lambda: run.c["broken_telegrams"] >= 2, what="broken telegrams counted")
+        run.wait_scans(5)
+        assert run.c["crc_errors"] == 0  # dropped by the gap rule, not found later by a CRC failure
+        assert run.c["handshakes"] == 1
+
+
 def test_nak_and_silence_during_handshake_are_retried():
     with LmsEmulator() as emu:
         emu.inject("nak 2")
