@@ -74,21 +74,20 @@ def world_obstacles(sc: Scenario, floor: bool = True) -> WorldObstacles:
 
 def _boxes(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
     """(P, B, 3) vectors from the closest box point to each point p (P, 3)."""
-    d = p[:, None, :2] - ob.box_center[None]  # (P, B, 2) world offsets
-    local = np.einsum("bji,pbj->pbi", ob.box_rot, d)  # into the box frame: Rᵀ d
-    closest_local = np.clip(local, -ob.box_half[None], ob.box_half[None])
-    closest_xy = np.einsum("bij,pbj->pbi", ob.box_rot, closest_local) + ob.box_center[None]
-    closest_z = np.clip(p[:, None, 2], 0.0, ob.box_height[None])
-    out = np.empty(d.shape[:2] + (3,))
-    out[..., :2] = p[:, None, :2] - closest_xy
-    out[..., 2] = p[:, None, 2] - closest_z
+    d = p[None, :, :2] - ob.box_center[:, None]  # (B, P, 2) world offsets
+    local = d @ ob.box_rot  # rows dᵀR: the offsets in each box frame
+    inside = np.minimum(np.maximum(local, -ob.box_half[:, None]), ob.box_half[:, None])
+    out = np.empty((p.shape[0], d.shape[0], 3))
+    # Offset from the closest footprint point, back in the world: (local - clamp) Rᵀ.
+    out[..., :2] = ((local - inside) @ ob.box_rot.transpose(0, 2, 1)).transpose(1, 0, 2)
+    out[..., 2] = p[:, None, 2] - np.minimum(np.maximum(p[:, None, 2], 0.0), ob.box_height[None])
     return out
 
 
 def _cylinders(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
     """(P, C, 3) vectors from the closest cylinder point to each point."""
     d = p[:, None, :2] - ob.cyl[None, :, :2]
-    r = np.linalg.norm(d, axis=2, keepdims=True)
+    r = np.sqrt((d * d).sum(axis=2, keepdims=True))
     radius = ob.cyl[None, :, 2:3]
     scale = np.where(r > radius, radius / np.maximum(r, 1e-12), 1.0)
     closest_xy = ob.cyl[None, :, :2] + d * scale

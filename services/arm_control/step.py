@@ -116,8 +116,14 @@ def base_in_world(pose: np.ndarray) -> np.ndarray:
     return robot.platform_to_world(float(pose[0]), float(pose[1]), float(pose[2])) @ robot.arm_base_in_platform()
 
 
-def _finite(*arrays) -> bool:
-    return all(a is None or bool(np.all(np.isfinite(a))) for a in arrays)
+def _finite(*values) -> bool:
+    """All entries finite: NaN and inf survive a sum, so one sum per array is enough
+    (a sum overflowing to inf counts as non-finite: a stop, the safe side)."""
+    total = 0.0
+    for v in values:
+        if v is not None:
+            total += float(np.sum(v))
+    return math.isfinite(total)
 
 
 def _stop(state: ArmState, inputs: ArmInputs, config: ArmConfig, reason: str, counter: str) -> tuple[ArmState, ArmOutputs]:
@@ -156,6 +162,12 @@ def _link_point_matrix(link_points) -> np.ndarray:
     return M
 
 
+@functools.lru_cache(maxsize=8)
+def _link_reach2(link_points, activation: float) -> np.ndarray:
+    """Squared distance within which a solid can activate each link point's task."""
+    return np.square(activation + np.array([p.radius for p in link_points]))
+
+
 def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, config: ArmConfig) -> tuple[list[PointTask], float]:
     """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m]."""
     tasks = []
@@ -191,7 +203,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     if inputs.stop:
         return _stop(state, inputs, config, "plan_stop", "")
     if not _finite(inputs.q, inputs.qd, inputs.pose, inputs.tool_target, inputs.marker_twist,
-                   np.array([inputs.w_acquisition, inputs.w_retract])):
+                   inputs.w_acquisition, inputs.w_retract):
         return _stop(state, inputs, config, "non_finite_input", "nan_stops")
 
     q = np.asarray(inputs.q, dtype=float)
@@ -219,7 +231,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
         dist2 = (n_base * n_base).sum(axis=2)  # (P, K)
         # Far solids add nothing to Eq. 25-29 or to the link tasks: keep the near ones only.
         n_tool = n_base[0][dist2[0] < config.obstacle_cutoff ** 2]
-        reach2 = np.square(config.link_activation + np.array([p.radius for p in config.link_points]))
+        reach2 = _link_reach2(config.link_points, config.link_activation)
         n_links = [n_base[i + 1][dist2[i + 1] < reach2[i]] for i in range(len(config.link_points))]
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()

@@ -5,13 +5,15 @@ Run: /work/main/.venv/bin/python tests/bench/bench_arm.py [--ticks N]
 1. The full arm tick (``services.arm_control.step.arm_step``: FK + Jacobian,
    obstacle vectors, tool behaviours Eq. 22-32, IK build + solve, retract,
    fusion, final box) in a closed loop on the paper scenario: the platform
-   parked at the table, the tool driven from home to grasp poses around the
-   bottle, targets changing every 4 s. Also FK+Jacobian and IK alone.
+   parked 0.85 m before the bottle, the tool driven from a forward home to
+   pre-grasp poses before the bottle, a new one every 4 s. Also FK+Jacobian
+   alone.
 2. The same IK problems (recorded from that loop) solved by the fast path
    (numpy active set), Clarabel's own API, and the cvxpy reference.
 
-Prints median and p99 in microseconds. Targets (docs/arm.md): tick <= 250 us
-p50, <= 1 ms p99 on an unloaded core.
+Prints median and p99 in microseconds, wall clock and (for the tick) the
+thread's CPU time, which a loaded machine inflates less. Targets
+(docs/arm.md): tick <= 250 us p50, <= 1 ms p99 on an unloaded core.
 """
 
 from __future__ import annotations
@@ -46,29 +48,32 @@ def main() -> int:
     args = parser.parse_args()
 
     sc = load_scenario(DEFAULT_SCENARIO)
-    config = ArmConfig(obstacles=world_obstacles(sc), q_home=sc.robot.arm_home)
-    pose = np.array([3.05, 3.0, 0.0])  # parked 0.55 m in front of the table edge
+    # Forward home (docs/arm.md §7): from robot.ARM_HOME, behind the base, front targets stall.
+    home = np.array([0.0, -0.3, 0.0, 2.0, 0.0, -0.8, 0.0])
+    config = ArmConfig(obstacles=world_obstacles(sc), q_home=home)
     bottle = sc.object("bottle").position
+    pose = np.array([bottle[0] - 0.85, bottle[1], 0.0])  # the coordinator's stand distance
     rng = np.random.default_rng(1)
     dt = 1.0 / sc.rate
 
     def grasp_target() -> np.ndarray:
-        # Approach horizontally (tool z along +x), around the bottle's middle.
-        p = bottle + np.array([rng.uniform(-0.15, 0.0), rng.uniform(-0.1, 0.1), rng.uniform(0.05, 0.2)])
-        return transform(rot_y(np.pi / 2), p)
+        # Horizontal approach along +x (tool x down), 10-20 cm before the bottle, 5-20 cm above the table.
+        p = bottle + np.array([rng.uniform(-0.2, -0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.05, 0.2)])
+        return transform(rot_y(np.pi / 2), p)  # columns: x down, y = +y, z = +x
 
     q = np.array(config.q_home)
     qd = np.zeros(7)
     state = initial_state()
-    tick_times, fk_times, problems = [], [], []
+    tick_times, tick_cpu, fk_times, problems = [], [], [], []
     target = grasp_target()
     for k in range(args.ticks):
         if k % 80 == 0:
             target = grasp_target()
         inputs = ArmInputs(dt, q, qd, True, pose, target, False, False, 1.0, 0.0, True)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         state, out = arm_step(state, inputs, config)
         tick_times.append(time.perf_counter() - t0)
+        tick_cpu.append(time.thread_time() - c0)
         t0 = time.perf_counter()
         frames, J = kinematics.frames_and_jacobian(q)
         fk_times.append(time.perf_counter() - t0)
@@ -78,7 +83,8 @@ def main() -> int:
         q = q + dt * qd
 
     print(f"arm tick on {DEFAULT_SCENARIO.name}, {args.ticks} ticks, load average {os.getloadavg()[0]:.2f}")
-    _stats("arm tick (arm_step)", tick_times)
+    _stats("arm tick (arm_step), wall", tick_times)
+    _stats("arm tick (arm_step), thread CPU", tick_cpu)
     _stats("FK + Jacobian", fk_times)
     T_world = base_in_world(pose) @ kinematics.tool_pose(q)
     print(f"final tool error to the last target: {np.linalg.norm(T_world[:3, 3] - target[:3, 3]) * 1000:.2f} mm, "
