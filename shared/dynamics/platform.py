@@ -27,10 +27,6 @@ _TWO_PI = 2.0 * math.pi
 _RATIO_CAP = 1e6  # d_obs_min / d_tar beyond this saturates tanh anyway
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % _TWO_PI - math.pi
-
-
 # --- target dynamics ---------------------------------------------------------
 def target_heading_rate(phi: float, psi_tar: float, p: PlatformParams) -> float:
     """Eq. 13: f_tar^phi = lambda_tar^phi sin(psi_tar - phi) [rad/s]."""

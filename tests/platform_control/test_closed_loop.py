@@ -4,7 +4,6 @@ Each case checks the behaviour the issue asks for; the figures are in docs/platf
 """
 
 import numpy as np
-import pytest
 
 from tests.platform_control.closed_loop import TARGET, run_scenario
 
