@@ -29,6 +29,7 @@ class Driver:
         self.pose = pose
         self.target = target
         self.weights = (1.0, 0.0)  # (w_acquisition, w_retract)
+        self.send_weights = True  # False: the coordinator's weights go silent
         self.ticks: queue.Queue = queue.Queue()
         self.last_tick = -1
         self.stopping = threading.Event()
@@ -49,7 +50,8 @@ class Driver:
             pub("state/pose", {"x": x, "y": y, "theta": theta, "cov": np.eye(3) * 1e-4, "lines_matched": 4})
             pub("coord/plan", {"phase": "acquire" if w_acq > 0.5 else "retract", "task": 0, "platform_target": None,
                                "tool_target": self.target, "visual_servo": False})
-            pub("coord/weights", {"w_mobile": 0.0, "w_acquisition": w_acq, "w_retract": w_ret})
+            if self.send_weights:
+                pub("coord/weights", {"w_mobile": 0.0, "w_acquisition": w_acq, "w_retract": w_ret})
             pub("cmd/wheels", {"u_left": 0.0, "u_right": 0.0})
             pub("cmd/gripper", {"close": False})
             self.last_tick = tick
@@ -111,3 +113,44 @@ def test_acquire_then_retract_through_the_simulator(bus, launch, collector):
     telemetry = collector.messages("telemetry/arm_control/tool")
     assert any(t["mode"] == "acquire" for t in telemetry)
     assert all(t["ik_failures"] == 0 for t in telemetry)
+
+
+def test_realtime_weights_going_silent_ramp_the_arm_to_a_stop(bus, launch, collector):
+    sc = load_scenario(DEFAULT_SCENARIO)
+    home = np.asarray(sc.robot.arm_home, dtype=float)
+    pose = np.asarray(sc.robot.start, dtype=float)
+    # A target far enough that the arm is still moving fast when the weights stop.
+    target = base_in_world(pose) @ kinematics.tool_pose(home + np.array([0.8, -0.5, 0.6, 0.6, 0.4, -0.5, 0.4]))
+    driver = Driver(bus, pose, target)
+    bus.subscribe("clock", driver.on_clock)
+    bus.subscribe("cmd/arm", collector)
+    bus.subscribe("telemetry/arm_control/tool", collector)
+    driver.thread.start()
+    try:
+        launch("services.arm_control", "--time-mode", "realtime", "--scenario", str(DEFAULT_SCENARIO))
+        launch("sim", "--time-mode", "realtime", "--scenario", str(DEFAULT_SCENARIO), "--camera-every", "0",
+               "--wait-for", "arm_control")
+
+        def moving():
+            last = collector.last("cmd/arm")
+            return last is not None and np.linalg.norm(last["qd"]) > 0.2
+
+        wait_until(moving, timeout=60.0, what="the arm moving toward its target")
+        silent_from = len(collector.messages("cmd/arm"))
+        driver.send_weights = False
+
+        def stopped():
+            tele = collector.last("telemetry/arm_control/tool")
+            last = collector.last("cmd/arm")
+            return tele is not None and tele["reason"] == "weights_stale" and np.all(np.asarray(last["qd"]) == 0.0)
+
+        wait_until(stopped, timeout=20.0, what="a ramped stop after the weights went silent")
+    finally:
+        driver.stopping.set()
+        driver.thread.join(2.0)
+
+    commands = np.array([m["qd"] for m in collector.messages("cmd/arm")])
+    dt = 1.0 / 20.0  # the service's default realtime rate
+    steps = np.abs(np.diff(commands[silent_from - 1:], axis=0))
+    assert np.all(steps <= kinematics.ACCEL_LIMITS * dt + 1e-6), "the stop jumped instead of ramping"
+    assert np.linalg.norm(commands[silent_from - 1]) > 0.2  # it really was moving when the weights stopped
