@@ -49,6 +49,7 @@ log = logging.getLogger("mobman.sick_lms")
 COUNTER_NAMES = (
     "scans", "crc_errors", "garbage_bytes", "naks", "timeouts", "retries",
     "malformed", "handshakes", "device_lost_events", "callback_errors", "broken_telegrams",
+    "status_errors", "implausible_scans",
 )
 
 
@@ -79,11 +80,13 @@ class LmsBridge:
         self._stream = p.TelegramStream(expect_address=p.REPLY_ADDRESS_FLAG)
         self._last_scan = 0.0
         self._last_byte = 0.0
+        self.status = p.decode_status(0)
 
     # --- health ---
     def health(self) -> dict:
         return {**self.counters, "device_lost": int(self.device_lost), "streaming": int(self.streaming),
-                "baud": self._ser.baudrate if self._ser else 0}
+                "baud": self._ser.baudrate if self._ser else 0,
+                "status_level": self.status.level, "pollution": int(self.status.pollution)}
 
     # --- serial line ---
     def _open(self) -> None:
@@ -209,6 +212,13 @@ class LmsBridge:
         now = time.monotonic()
         for tg in ev.telegrams:
             if tg.code != p.REPLY_SCAN:
+                continue
+            status = p.decode_status(tg.status or 0)
+            self.status = status
+            if status.implausible:
+                self.counters["implausible_scans"] += 1
+            if status.level >= p.STATUS_ERROR:  # the scanner itself says the values are not to be trusted
+                self.counters["status_errors"] += 1
                 continue
             try:
                 msg = scan_message(p.decode_scan(tg.data))

@@ -8,7 +8,7 @@ the emulator therefore mean what they would on the wire.
 
 Run as its own process: ``python -m services.sick_lms.emulator``. It prints
 ``READY <slave path>`` on stdout, then reads fault commands on stdin, one a line:
-``garbage N``, ``bad_crc N``, ``nak N``, ``drop N``, ``truncate N``, ``stop``, ``resume``, ``reset``,
+``garbage N``, ``bad_crc N``, ``nak N``, ``drop N``, ``truncate N``, ``status 0xNN`` (scan status byte), ``stop``, ``resume``, ``reset``,
 ``quit``.
 """
 
@@ -48,6 +48,7 @@ class Faults:
     drop: int = 0  # telegrams (replies or scans) not sent at all
     truncate: int = 0  # telegrams cut after half their bytes, then 50 ms of silence
     stopped: bool = False  # the device answers nothing and streams nothing
+    scan_status: int = 0x00  # status byte of every scan (``status 0xNN``: pollution 0x80, error 0x03 ...)
 
 
 @dataclass
@@ -132,12 +133,12 @@ class LmsDevice:
             return p.build_reply(code)
         return p.build_reply(p.UNKNOWN_COMMAND_REPLY - p.REPLY_OFFSET, bytes([code]))
 
-    def scan_telegram(self, t: float) -> bytes:
+    def scan_telegram(self, t: float, status: int = 0x00) -> bytes:
         s = self.state
         n = p.values_for_variant(s.angle_deg, s.resolution_deg)
         s.telegram_index = (s.telegram_index + 1) & 0xFF
         data = p.encode_scan_data(synthetic_counts(n, s.unit, t), unit=s.unit, telegram_index=s.telegram_index)
-        return p.build_reply(p.CMD_REQUEST_SCAN, data)
+        return p.build_reply(p.CMD_REQUEST_SCAN, data, status=status)
 
     def scan_period(self) -> float:
         return 1.0 / MIRROR_HZ[self.state.resolution_deg]
@@ -167,10 +168,13 @@ class LmsEmulator:
         parts = command.split()
         if not parts:
             return
-        name, count = parts[0], int(parts[1]) if len(parts) > 1 else 1
+        name = parts[0]
+        count = int(parts[1], 0) if len(parts) > 1 else 1
         with self._lock:
             if name in ("garbage", "bad_crc", "nak", "drop", "truncate"):
                 setattr(self.faults, name, getattr(self.faults, name) + count)
+            elif name == "status":
+                self.faults.scan_status = count
             elif name == "stop":
                 self.faults.stopped = True
             elif name == "resume":
@@ -270,7 +274,7 @@ class LmsEmulator:
                     self._answer(tg)
             now = time.monotonic()
             if self.device.state.streaming and not self.faults.stopped and now >= next_scan:
-                self._send(self.device.scan_telegram(now - t0), ack=False)
+                self._send(self.device.scan_telegram(now - t0, self.faults.scan_status), ack=False)
                 self.scans_sent += 1
                 next_scan = max(next_scan + self.device.scan_period(), time.monotonic())
 

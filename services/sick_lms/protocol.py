@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -246,9 +247,24 @@ def reply_code(request_code: int) -> int:
     return (request_code + REPLY_OFFSET) & 0xFF
 
 
-def build_reply(request_code: int, data: bytes = b"", status: int = 0x10) -> bytes:
+def build_reply(request_code: int, data: bytes = b"", status: int = 0x00) -> bytes:
     """A scanner reply telegram (address 0x80, code + 0x80, trailing status byte)."""
     return build_telegram(reply_code(request_code), bytes(data) + bytes([status]), address=REPLY_ADDRESS_FLAG)
+
+
+class ScannerStatus(NamedTuple):
+    """A reply's status byte: level 0 none, 1 info, 2 warning, 3 error, 4 fatal; two flags."""
+
+    level: int
+    implausible: bool
+    pollution: bool
+
+
+def decode_status(status: int) -> ScannerStatus:
+    return ScannerStatus(level=status & 0x07, implausible=bool(status & 0x40), pollution=bool(status & 0x80))
+
+
+STATUS_ERROR = 3  # levels from here on make a scan untrustworthy
 
 
 @dataclass(frozen=True)

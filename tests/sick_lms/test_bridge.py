@@ -17,7 +17,7 @@ def test_device_answers_handshake_requests_with_exact_bytes():
     tg = p.parse_telegram(p.request_baud(500000))
     reply = dev.handle(tg)
     assert reply == p.build_reply(0x20, b"\x00")
-    assert reply[:7] == bytes.fromhex("02800300a00010")
+    assert reply[:7] == bytes.fromhex("02800300a00000")
     assert dev.pending_baud == 500000
     assert dev.handle(p.parse_telegram(p.request_variant(180, 0.5)))[5] == 0x01
     assert dev.handle(p.parse_telegram(p.request_write_config(bytes(32))))[5] == 0x00  # not in installation mode
@@ -90,6 +90,22 @@ def test_telegram_broken_off_mid_way_is_dropped_after_35_ms_of_silence():
         run.wait_scans(5)
         assert run.c["crc_errors"] == 0  # dropped by the gap rule, not found later by a CRC failure
         assert run.c["handshakes"] == 1
+
+
+def test_scanner_status_pollution_and_errors():
+    with LmsEmulator() as emu, Running(emu) as run:
+        run.wait_scans(2)
+        emu.inject("status 0x80")  # pollution: scans still good, flag raised
+        wait_until(lambda: run.bridge.health()["pollution"] == 1, what="pollution flag")
+        run.wait_scans(2)
+        emu.inject("status 0x43")  # error + implausible: scans withheld
+        wait_until(lambda: run.c["status_errors"] >= 3 and run.c["implausible_scans"] >= 3, what="status errors")
+        n = len(run.scans)
+        time.sleep(0.1)
+        assert len(run.scans) == n
+        emu.inject("status 0x00")
+        run.wait_scans(2)
+        assert run.bridge.health()["status_level"] == 0
 
 
 def test_nak_and_silence_during_handshake_are_retried():

@@ -116,3 +116,8 @@ def test_scan_message_caps_ranges_at_the_robot_range_max():
     counts[0] = 250
     msg = scan_message(p.decode_scan(p.encode_scan_data(counts)))
     assert msg["range_max"] == 8.0 and msg["ranges"][0] == pytest.approx(2.5) and msg["ranges"][1] == 8.0
+
+
+def test_status_byte():
+    assert p.decode_status(0x00) == (0, False, False)
+    assert p.decode_status(0xC4) == (4, True, True)
