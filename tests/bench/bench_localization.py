@@ -7,7 +7,8 @@ Drives the simulator's own world model (sim.world: wheel slip, odometry noise, b
 drift, movers; sim.sensors: ray-cast scans with noise and cm quantisation) along a
 pick-and-place route of the scenario at its rate, and runs localize_step on every tick.
 Prints, for the EKF and for odometry alone (the same prediction without line updates):
-RMS and max position error and RMS heading error; then the update time per scan
+RMS and max position error and RMS heading error, and the EKF's mean NEES after the first
+second (3 for a consistent filter with 3 states); then the update time per scan
 (p50/p99) and the ray caster's time per scan.
 
 With --live it joins a running mission instead and compares, tick by tick, truth/state with
@@ -84,7 +85,7 @@ def run(scenario_path, beams: int, seed: int):
     std = np.array([0.2, 0.2, math.radians(5.0)])  # the service's default --initial-std
     ekf = initial_state(sc.robot.start, std)
     odo = initial_state(sc.robot.start, std)
-    e_ekf, e_odo, times, matched, tracking = [], [], [], [], []
+    e_ekf, e_odo, times, matched, tracking, nees = [], [], [], [], [], []
     for truth, odom, scan in drive(sc, PAPER_ROUTE, beams, seed):
         t0 = time.perf_counter()
         ekf, rep = localize_step(ekf, odom, scan, lines, params)
@@ -96,7 +97,8 @@ def run(scenario_path, beams: int, seed: int):
             out.append(e)
         matched.append(rep.lines_matched)
         tracking.append(rep.tracking)
-    return np.array(e_ekf), np.array(e_odo), np.array(times), np.array(matched), np.array(tracking)
+        nees.append(float(e_ekf[-1] @ np.linalg.solve(ekf.cov, e_ekf[-1])))
+    return np.array(e_ekf), np.array(e_odo), np.array(times), np.array(matched), np.array(tracking), np.array(nees)
 
 
 def bench_cast(n: int = 2000):
@@ -185,13 +187,13 @@ def main() -> None:
     all_times = []
     print(f"scenario {args.scenario}, {args.beams} beams, route {PAPER_ROUTE.tolist()}")
     print(f"{'seed':>4} {'ticks':>5} | {'EKF rms/max pos [m]':>20} {'rms head [deg]':>14} | "
-          f"{'odometry rms/max pos [m]':>24} {'rms head [deg]':>14} | lines/scan  tracking")
+          f"{'odometry rms/max pos [m]':>24} {'rms head [deg]':>14} | lines/scan  tracking  mean NEES")
     for seed in range(args.seeds):
-        e_ekf, e_odo, times, matched, tracking = run(args.scenario, args.beams, seed)
+        e_ekf, e_odo, times, matched, tracking, nees = run(args.scenario, args.beams, seed)
         a, b = error_stats(e_ekf), error_stats(e_odo)
         all_times.append(times)
         print(f"{seed:>4} {len(times):>5} | {a[0]:>9.4f} / {a[1]:.4f} {a[2]:>14.3f} | "
-              f"{b[0]:>12.4f} / {b[1]:.4f} {b[2]:>14.3f} | {matched.mean():>10.2f}  {tracking.mean():.0%}")
+              f"{b[0]:>12.4f} / {b[1]:.4f} {b[2]:>14.3f} | {matched.mean():>10.2f}  {tracking.mean():>7.0%}  {nees[20:].mean():>9.2f}")
     t = np.concatenate(all_times) * 1e3
     print(f"localize_step per scan: median {np.median(t):.3f} ms, p99 {np.percentile(t, 99):.3f} ms (n={t.size})")
     c = bench_cast() * 1e3
