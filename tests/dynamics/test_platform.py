@@ -176,3 +176,20 @@ def test_bad_input_raises():
         platform_step(initial_platform_state(), 0.0, 0.0, 1.0, True, np.array([np.inf]), np.ones(1), 0.05, P)
     with pytest.raises(ParameterError):
         PlatformParams(r_limit=0.5)
+
+
+def test_fusion_eq8_and_sum_eq17_by_hand():
+    from shared.dynamics import CompetitionParams, PlatformState
+
+    p = PlatformParams(competition=CompetitionParams(tau=1e9, noise_std=0.0))  # weights frozen
+    d, psi = np.array([0.7, 1.2]), np.array([0.3, -0.4])
+    v, phi, psi_tar, d_tar, dt = 0.4, 0.1, 0.5, 3.0, 0.05
+    r = platform_step(PlatformState(v, np.array([0.6, 0.3])), phi, psi_tar, d_tar, True, d, psi, dt, p)
+    f_obs_phi = sum(obstacle_heading_rates(phi, [di], [pi], p)[0] for di, pi in zip(d, psi))  # Eq. 17
+    f_obs_v = sum(obstacle_speed_rates(v, [di], p)[0] for di in d)
+    assert r.f_obs == pytest.approx([f_obs_phi, f_obs_v])
+    assert r.phi_dot == pytest.approx(0.6 * target_heading_rate(phi, psi_tar, p) + 0.3 * f_obs_phi, rel=1e-6)  # Eq. 8
+    f_v = 0.6 * target_speed_rate(v, d_tar, p) + 0.3 * f_obs_v
+    active = np.count_nonzero(obstacle_speed_rates(v, d, p))
+    kappa = 0.6 * p.lambda_tar_v + 0.3 * p.lambda_obs_v * active
+    assert r.v == pytest.approx(v + dt * f_v / (1 + dt * kappa), rel=1e-6)

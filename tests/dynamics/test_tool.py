@@ -138,3 +138,22 @@ def test_bad_input_raises():
         tool_step(np.zeros(5), np.zeros(2), np.eye(4), np.eye(4), True, np.empty((0, 3)), 0.05, P)
     with pytest.raises(DynamicsError):
         tool_step(np.full(6, np.nan), np.zeros(2), np.eye(4), np.eye(4), True, np.empty((0, 3)), 0.05, P)
+
+
+def test_integration_eq22_by_hand():
+    from shared.dynamics import CompetitionParams
+
+    p = ToolParams(competition=CompetitionParams(tau=1e9, noise_std=0.0))  # weights frozen
+    nu = np.array([0.1, 0.05, 0.0, 0.0, 0.0, 0.1])
+    n = np.array([[-0.05, 0.02, 0.01], [0.0, -0.08, 0.03]])
+    T_des = transform(R=rot_z(0.3), p=[0.3, 0.1, 0.0])
+    r = tool_step(nu, np.array([0.7, 0.4]), np.eye(4), T_des, True, n, 0.05, p)
+    f_tar = target_rate(nu, target_screw(np.eye(4), T_des, p), p)
+    f_dir = obstacle_direction_rate(nu[:3], n, p)
+    f_vel = obstacle_speed_rate(nu[:3], n, p)
+    F = 0.7 * f_tar
+    F[:3] += 0.4 * (f_dir + f_vel)
+    active = np.count_nonzero(obstacle_speed_terms(np.linalg.norm(nu[:3]), np.linalg.norm(n, axis=1), p))
+    kappa = 0.7 * p.lambda_tar + 0.4 * p.lambda_obs_v * active
+    assert r.nu_des == pytest.approx(nu + 0.05 * F / (1 + 0.05 * kappa), rel=1e-6)
+    assert r.f_dir == pytest.approx(f_dir) and r.f_vel == pytest.approx(f_vel)
