@@ -170,8 +170,8 @@ class LmsBridge:
         try:
             try:
                 self._switch_baud()
-            except DeviceTimeout:
-                # The scanner may still run at the target rate from an earlier session.
+            except (DeviceTimeout, Nak):
+                # The scanner may still run at the target rate from an earlier session (our 9600 is noise to it).
                 self._ser.baudrate = s.baud
                 self.transact(p.request_status())
             ok = self.transact(p.request_variant(180, s.resolution))
@@ -196,7 +196,7 @@ class LmsBridge:
         if self.settings.baud == 9600:
             self.transact(p.request_status())
             return
-        self._expect_done(self.transact(p.request_baud(self.settings.baud)), "baud switch")
+        self._expect_done(self.transact(p.request_baud(self.settings.baud), self.settings.mode_timeout), "baud switch")
         self._ser.baudrate = self.settings.baud
         time.sleep(self.settings.baud_switch_wait)
 
