@@ -196,7 +196,8 @@ class LmsBridge:
         if self.settings.baud == 9600:
             self.transact(p.request_status())
             return
-        self._expect_done(self.transact(p.request_baud(self.settings.baud), self.settings.mode_timeout), "baud switch")
+        # 1 s, not the 3 s of other mode changes: at a wrong rate, noise may hold an ACK byte and every retry waits this long.
+        self._expect_done(self.transact(p.request_baud(self.settings.baud)), "baud switch")
         self._ser.baudrate = self.settings.baud
         time.sleep(self.settings.baud_switch_wait)
 
