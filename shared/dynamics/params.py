@@ -82,6 +82,9 @@ class PlatformParams:
     rho_0: float = 1.0 / 1.5  # 1/m, Eq. 19-20: obstacles closer than 1.5 m activate avoidance
     sigma_rho: float = 0.3  # 1/m, Eq. 20
     d_min: float = 1e-3  # m, distances are clamped to this so 1/d (Eq. 21) stays finite
+    # Extension: within this of the target Eq. 13 is faded linearly to 0, so pose noise around
+    # the target (where psi_tar swings wildly) does not spin the platform on the spot.
+    heading_fade_distance: float = 0.1  # m
     yaw_rate_max: float = robot.YAW_RATE_MAX  # rad/s, hard limit on phi_dot
     a_max: float = robot.A_MAX  # m/s^2, hard limit on |dv/dt|
     competition: CompetitionParams = field(default_factory=lambda: CompetitionParams(tau=0.1, w_floor=0.02))

@@ -206,6 +206,8 @@ def platform_step(state: PlatformState, phi: float, psi_tar: float, d_tar: float
         return PlatformResult(PlatformState(v_new, w), 0.0, v_new, u_left, u_right, w, comp.alpha, comp.gamma,
                               rho, zero, zero.copy())
     f_tar_phi = target_heading_rate(phi, psi_tar, p)
+    if d_tar < p.heading_fade_distance:
+        f_tar_phi *= d_tar / p.heading_fade_distance  # psi_tar is meaningless at the target
     f_tar_v = target_speed_rate(v, d_tar, p)
     kappa = w_tar * p.lambda_tar_v
     if n_obs:

@@ -193,3 +193,12 @@ def test_fusion_eq8_and_sum_eq17_by_hand():
     active = np.count_nonzero(obstacle_speed_rates(v, d, p))
     kappa = 0.6 * p.lambda_tar_v + 0.3 * p.lambda_obs_v * active
     assert r.v == pytest.approx(v + dt * f_v / (1 + dt * kappa), rel=1e-6)
+
+
+def test_heading_attractor_fades_at_the_target():
+    state = initial_platform_state(0.9)
+    far = platform_step(state, 0.0, 1.5, 1.0, True, np.empty(0), np.empty(0), 0.05, P)
+    near = platform_step(state, 0.0, 1.5, 0.02, True, np.empty(0), np.empty(0), 0.05, P)
+    at = platform_step(state, 0.0, 1.5, 0.0, True, np.empty(0), np.empty(0), 0.05, P)
+    assert near.phi_dot == pytest.approx(far.phi_dot * 0.02 / P.heading_fade_distance, rel=1e-3)
+    assert at.phi_dot == 0.0
