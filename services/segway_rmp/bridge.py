@@ -29,6 +29,7 @@ COUNTER_NAMES = (
 )
 
 
+SEND_TIMEOUT = 0.05  # s; a hung adapter must not freeze the device loop (then: bus error, reconnect)
 STATUS_EVERY = 10  # bursts per telemetry status message (10 Hz at the RMP's 100 Hz)
 
 
@@ -199,7 +200,7 @@ class RmpBridge:
                     self._serve(next_tx)
                     now = time.monotonic()
                     if now >= next_tx:
-                        self._bus.send(can.Message(arbitration_id=p.COMMAND_ID, data=self.next_command(now), is_extended_id=False))
+                        self._bus.send(can.Message(arbitration_id=p.COMMAND_ID, data=self.next_command(now), is_extended_id=False), timeout=SEND_TIMEOUT)
                         self.counters["commands_sent"] += 1
                         next_tx += period
                         if next_tx < now:  # fell behind: keep the period, do not burst
@@ -213,7 +214,7 @@ class RmpBridge:
             # Last words to the RMP: zero speed, so nothing stale stands.
             if self._bus is not None:
                 try:
-                    self._bus.send(can.Message(arbitration_id=p.COMMAND_ID, data=p.encode_command(0, 0), is_extended_id=False))
+                    self._bus.send(can.Message(arbitration_id=p.COMMAND_ID, data=p.encode_command(0, 0), is_extended_id=False), timeout=SEND_TIMEOUT)
                 except (can.CanError, OSError):
                     pass
             self._disconnect()
