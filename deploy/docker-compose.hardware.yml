@@ -10,6 +10,7 @@
 #   MOBMAN_LMS_PORT [/dev/ttyUSB0]   MOBMAN_LMS_BAUD [500000]  MOBMAN_LMS_RESOLUTION [1.0]
 #   MOBMAN_FRI_BIND [127.0.0.1:49938] set to the address of the NIC the KRC sends to,
 #     e.g. 192.168.0.10:49938 (the KRC's FRI config names it)
+#   MOBMAN_FRI_RT_PRIORITY [20] SCHED_FIFO priority of the FRI thread (0: off)
 #
 # segway_rmp and kuka_fri use the host network: socketcan interfaces live in the
 # host's network namespace, and FRI must answer within its 1 ms cycle without
@@ -84,6 +85,9 @@ services:
       <<: *bridge-env
       ZENOH_CONNECT: tcp/127.0.0.1:${MOBMAN_ROUTER_PORT:-7447}
       MOBMAN_BIND: ${MOBMAN_FRI_BIND:-127.0.0.1:49938}
+      MOBMAN_RT_PRIORITY: ${MOBMAN_FRI_RT_PRIORITY:-20}   # SCHED_FIFO for the 1 kHz UDP thread
+    cap_add:
+      - SYS_NICE                    # lets the bridge take SCHED_FIFO; without it, it warns and runs normally
     healthcheck:
       <<: *alive-check
       test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "kuka_fri"]

@@ -9,6 +9,7 @@ a few microseconds). Joint states go to ``on_joints(msg)`` at ``publish_rate``;
 from __future__ import annotations
 
 import logging
+import os
 import socket
 import threading
 import time
@@ -36,6 +37,7 @@ class FriSettings:
     publish_rate: float = 100.0  # Hz of sensor/joints (FRI itself runs at up to 1 kHz)
     late_factor: float = 1.5  # a measurement later than this many sample times after the last is late
     device_timeout: float = 0.5  # s without a measurement: the controller counts as lost
+    rt_priority: int = 0  # SCHED_FIFO priority of the UDP thread (1..99; 0 = normal scheduling)
 
 
 def _sample_time(m: np.ndarray) -> float:
@@ -61,6 +63,7 @@ class FriBridge:
         self._q_cmd: np.ndarray | None = None
         self._command: tuple[np.ndarray, float] | None = None  # (qd, monotonic receipt time)
         self._qd = JointVelocityEstimator()
+        self.rt_priority = 0  # the SCHED_FIFO priority actually obtained
 
     def set_command(self, qd: np.ndarray, now: float | None = None) -> None:
         """Latest cmd/arm (7,) rad/s; a single reference assignment, safe from a callback thread."""
@@ -73,7 +76,8 @@ class FriBridge:
         return cmd[0]
 
     def health(self) -> dict:
-        return {**self.counters, "device_lost": int(self.device_lost), "command_mode": self.mode, "hold_reason": self.reason}
+        return {**self.counters, "device_lost": int(self.device_lost), "command_mode": self.mode, "hold_reason": self.reason,
+                "rt_priority": self.rt_priority}
 
     def close(self) -> None:
         self.sock.close()
@@ -127,7 +131,18 @@ class FriBridge:
         self.device_lost = False
         return gap
 
+    def _enter_realtime(self) -> None:
+        """SCHED_FIFO for the calling thread, if asked for and allowed (needs CAP_SYS_NICE)."""
+        if self.settings.rt_priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.settings.rt_priority))
+            self.rt_priority = self.settings.rt_priority
+        except (OSError, AttributeError) as exc:  # not permitted, or not Linux: run, but say so
+            log.warning("SCHED_FIFO %d refused (%s): normal scheduling", self.settings.rt_priority, exc)
+
     def run(self, stop: threading.Event) -> None:
+        self._enter_realtime()
         self.sock.settimeout(0.05)
         while not stop.is_set():
             try:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import select
 import socket
 import sys
@@ -29,15 +30,9 @@ import numpy as np
 from shared import robot
 from services.kuka_fri import protocol as p
 from services.kuka_fri.exceptions import BadDatagram
+from services.kuka_fri.protocol import parse_host_port
 
 MON_CYCLES = 500  # cycles in MON before the emulated KRL program calls friStart (CMD)
-
-
-def parse_host_port(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise ValueError(f"{text!r} is not host:port")
-    return host, int(port)
 
 
 @dataclass
@@ -53,8 +48,9 @@ class KrcEmulator:
     """The controller side. ``start()`` runs the cycle thread; ``inject(cmd)`` applies faults."""
 
     def __init__(self, remote: tuple[str, int], cycle: float = 0.001, bind: tuple[str, int] = ("127.0.0.1", 0),
-                 mon_cycles: int = MON_CYCLES) -> None:
+                 mon_cycles: int = MON_CYCLES, rt_priority: int = 0) -> None:
         self.remote = remote
+        self.rt_priority = rt_priority
         self.cycle = cycle
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
@@ -116,7 +112,7 @@ class KrcEmulator:
                 "miss_rate": self.misses / max(1, self.cycles), "bad_answers": self.bad_answers,
                 "seq_errors": self.seq_errors,
                 "rtt_p50_ms": float(np.percentile(rtt, 50) * 1e3), "rtt_p99_ms": float(np.percentile(rtt, 99) * 1e3),
-                "state": self.state.name, "q_msr": self.q_msr.tolist(),
+                "state": self.state.name, "q_msr": self.q_msr.tolist(), "rt_priority": self.rt_priority,
             }
 
     def start(self) -> "KrcEmulator":
@@ -175,6 +171,11 @@ class KrcEmulator:
             self.offset = q - self.krl_q
 
     def _run(self) -> None:
+        if self.rt_priority > 0:  # a real KRC is a realtime system; without this the emulator's own lateness counts as misses
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except (OSError, AttributeError):
+                self.rt_priority = 0
         next_t = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
@@ -226,8 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bind", default="127.0.0.1:0", help="own host:port")
     parser.add_argument("--cycle", type=float, default=0.001, help="s between measurements")
     parser.add_argument("--mon-cycles", type=int, default=MON_CYCLES, help="cycles in MON before CMD")
+    parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the cycle thread (0: off)")
     args = parser.parse_args(argv)
-    with KrcEmulator(parse_host_port(args.remote), args.cycle, parse_host_port(args.bind), args.mon_cycles) as emu:
+    with KrcEmulator(parse_host_port(args.remote), args.cycle, parse_host_port(args.bind), args.mon_cycles, args.rt_priority) as emu:
         print(f"READY {emu.address[0]}:{emu.address[1]}", flush=True)
         for line in sys.stdin:
             line = line.strip()

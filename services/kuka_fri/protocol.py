@@ -68,6 +68,14 @@ COMMAND_SIZE = COMMAND.itemsize
 assert MEASUREMENT_SIZE == 916 and COMMAND_SIZE == 376, (MEASUREMENT_SIZE, COMMAND_SIZE)
 
 
+def parse_host_port(text: str) -> tuple[str, int]:
+    """``"127.0.0.1:49938"`` -> ``("127.0.0.1", 49938)``. Raises ValueError."""
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or int(port) > 65535:
+        raise ValueError(f"{text!r} is not host:port (port 0..65535)")
+    return host, int(port)
+
+
 def new_measurement() -> np.ndarray:
     """A zeroed measurement record (0-d structured array) with its header's size and id set."""
     m = np.zeros((), dtype=MEASUREMENT)

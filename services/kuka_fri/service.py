@@ -19,7 +19,6 @@ from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, build_parser, settings_from_args, setup_logging
 from services.kuka_fri import protocol as p
 from services.kuka_fri.bridge import FriBridge, FriSettings
-from services.kuka_fri.emulator import parse_host_port
 
 NAME = "kuka_fri"
 log = logging.getLogger(f"mobman.{NAME}")
@@ -29,16 +28,19 @@ def add_arguments(parser) -> None:
     parser.add_argument("--bind", default=f"127.0.0.1:{p.DEFAULT_PORT}", help="host:port to receive FRI datagrams on (env MOBMAN_BIND)")
     parser.add_argument("--cmd-timeout", type=float, default=0.2, help="s after which cmd/arm is stale and the position is held")
     parser.add_argument("--publish-rate", type=float, default=100.0, help="Hz of sensor/joints")
+    parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the UDP thread, 1..99 (0: off; needs CAP_SYS_NICE)")
 
 
 def device_settings(args) -> FriSettings:
     try:
-        bind = parse_host_port(args.bind)
+        bind = p.parse_host_port(args.bind)
     except ValueError as exc:
         raise SettingsError(f"--bind: {exc}") from exc
     if not 1.0 <= args.publish_rate <= 1000.0:
         raise SettingsError(f"--publish-rate {args.publish_rate} outside 1..1000 Hz")
-    return FriSettings(bind=bind, cmd_timeout=args.cmd_timeout, publish_rate=args.publish_rate)
+    if not 0 <= args.rt_priority <= 99:
+        raise SettingsError(f"--rt-priority {args.rt_priority} outside 0..99")
+    return FriSettings(bind=bind, cmd_timeout=args.cmd_timeout, publish_rate=args.publish_rate, rt_priority=args.rt_priority)
 
 
 def run(settings, device: FriSettings) -> None:

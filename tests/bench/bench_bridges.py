@@ -2,7 +2,8 @@
 
 Run: .venv/bin/python tests/bench/bench_bridges.py [--seconds 5] [--only fri|lms|rmp]
 
-* FRI: the KRC emulator sends a measurement every 1 ms to ``python -m services.kuka_fri``
+* FRI (normal scheduling, then SCHED_FIFO 20 for the bridge's UDP thread and the
+  emulator's cycle thread, if permitted): the KRC emulator sends a measurement every 1 ms to ``python -m services.kuka_fri``
   (which also publishes sensor/joints at 100 Hz and takes cmd/arm at 20 Hz from this
   process); the emulator times each round trip (measurement sent -> answer received)
   and counts a miss when an answer has not come by the next cycle.
@@ -74,15 +75,16 @@ def wait_for(predicate, timeout: float, what: str) -> None:
     raise TimeoutError(what)
 
 
-def bench_fri(seconds: float) -> None:
+def bench_fri(seconds: float, rt_priority: int = 0) -> None:
     stack = Stack()
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        stack.launch("services.kuka_fri", env={"MOBMAN_BIND": f"127.0.0.1:{port}"})
+        stack.launch("services.kuka_fri", "--rt-priority", str(rt_priority), env={"MOBMAN_BIND": f"127.0.0.1:{port}"})
         time.sleep(1.5)  # let the bridge bind and join the router
-        with stack.bus() as bus, EmulatorProcess("services.kuka_fri.emulator", "--remote", f"127.0.0.1:{port}", "--mon-cycles", "100") as emu:
+        with stack.bus() as bus, EmulatorProcess("services.kuka_fri.emulator", "--remote", f"127.0.0.1:{port}", "--mon-cycles", "100",
+                                            "--rt-priority", str(rt_priority)) as emu:
             wait_for(lambda: emu.stats()["answers"] > 500, 10, "FRI answers")
             stop = threading.Event()
 
@@ -99,7 +101,8 @@ def bench_fri(seconds: float) -> None:
             t.join()
         cycles = after["cycles"] - before["cycles"]
         misses = after["misses"] - before["misses"]
-        print(f"fri  1 kHz: {cycles} cycles in {seconds:.0f} s, round trip median {after['rtt_p50_ms']:.3f} ms, "
+        sched = f"SCHED_FIFO {after['rt_priority']}" if after["rt_priority"] else "normal sched"
+        print(f"fri  1 kHz, {sched}: {cycles} cycles in {seconds:.0f} s, round trip median {after['rtt_p50_ms']:.3f} ms, "
               f"p99 {after['rtt_p99_ms']:.3f} ms, missed answers {misses} ({misses / max(1, cycles):.2%})")
     finally:
         stack.close()
@@ -158,6 +161,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.only in (None, "fri"):
         bench_fri(args.seconds)
+        bench_fri(args.seconds, rt_priority=20)  # bridge and emulator threads; needs CAP_SYS_NICE
     if args.only in (None, "lms"):
         for baud, res in ((500000, 1.0), (500000, 0.5), (38400, 1.0), (38400, 0.5)):
             bench_lms(args.seconds, baud, res)

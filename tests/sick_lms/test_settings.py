@@ -11,6 +11,7 @@ import pytest
     ("services.segway_rmp", ["--command-rate", "500"]),
     ("services.segway_rmp", ["--velocity-scale", "17"]),
     ("services.kuka_fri", ["--bind", "nohost"]),
+    ("services.kuka_fri", ["--bind", "127.0.0.1:70000"]),
     ("services.kuka_fri", ["--publish-rate", "0"]),
 ])
 def test_bad_device_settings_refuse_to_start(module, args, capsys):
