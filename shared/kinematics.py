@@ -38,6 +38,20 @@ def _check_q(q) -> np.ndarray:
     return q
 
 
+# Constant part of each DH step: A_i = Rz(q_i) @ B_i with B_i = Tz(d_i) Rx(alpha_i).
+_B = np.zeros((N_JOINTS, 4, 4))
+_B[:, 0, 0] = 1.0
+_B[:, 1, 1] = _COS_ALPHA
+_B[:, 1, 2] = -_SIN_ALPHA
+_B[:, 2, 1] = _SIN_ALPHA
+_B[:, 2, 2] = _COS_ALPHA
+_B[:, 2, 3] = DH_D
+_B[:, 3, 3] = 1.0
+_RZ_TEMPLATE = np.zeros((N_JOINTS, 4, 4))
+_RZ_TEMPLATE[:, 2, 2] = 1.0
+_RZ_TEMPLATE[:, 3, 3] = 1.0
+
+
 def joint_frames(q) -> np.ndarray:
     """Frames of the arm (9, 4, 4) in the arm-base frame.
 
@@ -45,26 +59,21 @@ def joint_frames(q) -> np.ndarray:
     (7 = flange), 8 the tool centre point.
     """
     q = _check_q(q)
+    cq, sq = np.cos(q), np.sin(q)
+    rz = _RZ_TEMPLATE.copy()
+    rz[:, 0, 0] = cq
+    rz[:, 0, 1] = -sq
+    rz[:, 1, 0] = sq
+    rz[:, 1, 1] = cq
+    A = rz @ _B  # (7, 4, 4): Rz(q) Tz(d) Rx(alpha), a = 0
     frames = np.empty((N_JOINTS + 2, 4, 4))
     frames[0] = np.eye(4)
-    cq, sq = np.cos(q), np.sin(q)
-    T = np.eye(4)
-    for i in range(N_JOINTS):
-        ca, sa, d = _COS_ALPHA[i], _SIN_ALPHA[i], DH_D[i]
-        # Rz(q) Tz(d) Rx(alpha), a = 0.
-        A = np.array(
-            [
-                [cq[i], -sq[i] * ca, sq[i] * sa, 0.0],
-                [sq[i], cq[i] * ca, -cq[i] * sa, 0.0],
-                [0.0, sa, ca, d],
-                [0.0, 0.0, 0.0, 1.0],
-            ]
-        )
-        T = T @ A
+    frames[1] = T = A[0]
+    for i in range(1, N_JOINTS):
+        T = T @ A[i]
         frames[i + 1] = T
-    tool = T.copy()
-    tool[:3, 3] = T[:3, 3] + robot.TOOL_OFFSET * T[:3, 2]
-    frames[N_JOINTS + 1] = tool
+    frames[N_JOINTS + 1] = T
+    frames[N_JOINTS + 1, :3, 3] += robot.TOOL_OFFSET * T[:3, 2]
     return frames
 
 
@@ -80,10 +89,13 @@ def _jacobian_from_frames(frames: np.ndarray, point: np.ndarray, n_joints: int =
     do not move the point (columns are zero), which serves links before the tool.
     """
     J = np.zeros((6, N_JOINTS))
-    z = frames[:n_joints, :3, 2]  # (n, 3) joint axes
-    o = frames[:n_joints, :3, 3]  # (n, 3) joint origins
-    J[:3, :n_joints] = np.cross(z, point - o).T
-    J[3:, :n_joints] = z.T
+    z = frames[:n_joints, :3, 2].T  # (3, n) joint axes
+    r = point[:, None] - frames[:n_joints, :3, 3].T  # (3, n) joint origin to point
+    # z x r, written out: np.cross costs more than the product itself for 7 columns
+    J[0, :n_joints] = z[1] * r[2] - z[2] * r[1]
+    J[1, :n_joints] = z[2] * r[0] - z[0] * r[2]
+    J[2, :n_joints] = z[0] * r[1] - z[1] * r[0]
+    J[3:, :n_joints] = z
     return J
 
 
