@@ -121,8 +121,9 @@ def _finite(*values) -> bool:
     (a sum overflowing to inf counts as non-finite: a stop, the safe side)."""
     total = 0.0
     for v in values:
-        if v is not None:
-            total += float(np.sum(v))
+        if v is None:
+            continue
+        total += float(v.sum()) if isinstance(v, np.ndarray) else float(v)
     return math.isfinite(total)
 
 
