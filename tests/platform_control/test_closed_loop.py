@@ -18,7 +18,7 @@ def _y_at(path, x):
 def test_reaches_the_target_in_an_empty_room():
     r = run_scenario("empty")
     assert r.reached and not r.collided
-    assert r.time_to_target < 12.0  # 7.5 m: the straight line at up to 1 m/s
+    assert r.time_to_target < 15.0  # 7.5 m at up to 1 m/s, slowing as 0.25 d_tar on the last 4 m
     assert np.abs(r.path[:, 1] - TARGET[1]).max() < 0.05
 
 
