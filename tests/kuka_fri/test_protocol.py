@@ -98,3 +98,27 @@ def test_velocity_estimator():
     est = JointVelocityEstimator(smoothing=1.0)
     est.update(np.zeros(7), 0.001)
     np.testing.assert_allclose(est.update(np.full(7, 0.002), 0.002), np.full(7, 1.0))
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+joint = st.floats(-3.0, 3.0, width=32)
+
+
+@settings(deadline=None)
+@given(q=st.lists(joint, min_size=7, max_size=7), seq=st.integers(0, 0xFFFF))
+def test_measurement_and_answer_round_trip(q, seq):
+    m = measurement(seq=seq)
+    m["data"]["msrJntPos"] = q
+    back = p.decode_measurement(p.encode(m))
+    np.testing.assert_array_equal(back["data"]["msrJntPos"], np.asarray(q, dtype=np.float32))
+    answer = p.decode_command(p.encode(p.build_answer(back, (seq + 1) & 0xFFFF, q)))
+    assert int(answer["head"]["reflSeqCount"]) == seq
+    np.testing.assert_array_equal(answer["cmd"]["jntPos"], np.asarray(q, dtype=np.float32))
+
+
+@settings(deadline=None)
+@given(q=st.lists(st.floats(-4.0, 4.0), min_size=7, max_size=7), qd=st.lists(st.floats(-1e3, 1e3), min_size=7, max_size=7))
+def test_integration_never_leaves_the_limits(q, qd):
+    out = integrate_joint_command(np.clip(q, -JOINT_LIMITS, JOINT_LIMITS), qd, 0.001)
+    assert np.all(np.abs(out) <= JOINT_LIMITS - LIMIT_MARGIN + 1e-12)

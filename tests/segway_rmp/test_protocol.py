@@ -96,3 +96,34 @@ def test_slcan_lines():
     for bad in (b"t40Z8000000000000000", b"t4028AABB", b"x", "tä".encode()):
         with pytest.raises(MalformedFrame):
             p.parse_slcan_frame(bad)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from services.segway_rmp.bridge import wheel_command_to_counts  # noqa: E402
+
+i16 = st.integers(-0x8000, 0x7FFF)
+i32 = st.integers(-(1 << 31), (1 << 31) - 1)
+
+
+@settings(deadline=None)
+@given(a=i16, b=i16, c=i16, d=i16)
+def test_i16_slots_round_trip(a, b, c, d):
+    data = p.pack_slots(a, b, c, d)
+    assert [p.slot_i16(data, s) for s in range(4)] == [a, b, c, d]
+    assert p.parse_slcan_frame(p.slcan_frame(0x402, data)[:-1]) == (0x402, data)
+
+
+@settings(deadline=None)
+@given(a=i32, b=i32)
+def test_i32_slots_round_trip(a, b):
+    data = p.pack_i32_slots(a, b)
+    assert (p.slots_i32(data, 0), p.slots_i32(data, 2)) == (a, b)
+
+
+@settings(deadline=None)
+@given(u_left=st.floats(-5, 5), u_right=st.floats(-5, 5), scale=st.sampled_from(sorted(p.TURN_SCALES)))
+def test_any_wheel_command_encodes_within_the_limits(u_left, u_right, scale):
+    c = wheel_command_to_counts(u_left, u_right, scale)
+    data = p.encode_command(c.velocity, c.turn)  # raises if beyond the RMP's limits
+    assert abs(p.decode_command(data).velocity_counts) <= round(robot.V_MAX * 332)
