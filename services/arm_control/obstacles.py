@@ -72,42 +72,29 @@ def world_obstacles(sc: Scenario, floor: bool = True) -> WorldObstacles:
     )
 
 
-def _boxes(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
-    """(P, B, 3) vectors from the closest box point to each point p (P, 3)."""
+def _boxes_xy(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
+    """(P, B, 2) horizontal vectors from the closest box footprint point to each point p (P, 3)."""
     d = p[None, :, :2] - ob.box_center[:, None]  # (B, P, 2) world offsets
     local = d @ ob.box_rot  # rows dᵀR: the offsets in each box frame
     inside = np.minimum(np.maximum(local, -ob.box_half[:, None]), ob.box_half[:, None])
-    out = np.empty((p.shape[0], d.shape[0], 3))
     # Offset from the closest footprint point, back in the world: (local - clamp) Rᵀ.
-    out[..., :2] = ((local - inside) @ ob.box_rot.transpose(0, 2, 1)).transpose(1, 0, 2)
-    out[..., 2] = p[:, None, 2] - np.minimum(np.maximum(p[:, None, 2], 0.0), ob.box_height[None])
-    return out
+    return ((local - inside) @ ob.box_rot.transpose(0, 2, 1)).transpose(1, 0, 2)
 
 
-def _cylinders(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
-    """(P, C, 3) vectors from the closest cylinder point to each point."""
+def _cylinders_xy(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
+    """(P, C, 2) horizontal vectors from the closest circle footprint point to each point."""
     d = p[:, None, :2] - ob.cyl[None, :, :2]
     r = np.sqrt((d * d).sum(axis=2, keepdims=True))
-    radius = ob.cyl[None, :, 2:3]
-    scale = np.where(r > radius, radius / np.maximum(r, 1e-12), 1.0)
-    closest_xy = ob.cyl[None, :, :2] + d * scale
-    out = np.empty(d.shape[:2] + (3,))
-    out[..., :2] = p[:, None, :2] - closest_xy
-    out[..., 2] = p[:, None, 2] - np.clip(p[:, None, 2], 0.0, ob.cyl[None, :, 3])
-    return out
+    return d * np.maximum(1.0 - ob.cyl[None, :, 2:3] / np.maximum(r, 1e-12), 0.0)
 
 
-def _walls(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
-    """(P, W, 3) vectors from the closest wall point to each point."""
+def _walls_xy(p: np.ndarray, ob: WorldObstacles) -> np.ndarray:
+    """(P, W, 2) horizontal vectors from the closest wall point to each point."""
     a = ob.walls[:, 0]
     ab = ob.walls[:, 1] - a
-    denom = np.maximum(np.einsum("wi,wi->w", ab, ab), 1e-18)
     ap = p[:, None, :2] - a[None]
-    t = np.clip(np.einsum("pwi,wi->pw", ap, ab) / denom[None], 0.0, 1.0)
-    out = np.empty(ap.shape[:2] + (3,))
-    out[..., :2] = ap - t[..., None] * ab[None]
-    out[..., 2] = p[:, None, 2] - np.clip(p[:, None, 2], 0.0, WALL_HEIGHT)
-    return out
+    t = (ap * ab[None]).sum(axis=2) / np.maximum((ab * ab).sum(axis=1), 1e-18)[None]
+    return ap - np.minimum(np.maximum(t, 0.0), 1.0)[..., None] * ab[None]
 
 
 def obstacle_vectors(points_world, ob: WorldObstacles) -> np.ndarray:
@@ -118,22 +105,26 @@ def obstacle_vectors(points_world, ob: WorldObstacles) -> np.ndarray:
     as the closest possible obstacle.
     """
     p = np.asarray(points_world, dtype=float).reshape(-1, 3)
-    parts = []
-    if len(ob.box_center):
-        parts.append(_boxes(p, ob))
-    if len(ob.cyl):
-        parts.append(_cylinders(p, ob))
-    if len(ob.walls):
-        parts.append(_walls(p, ob))
-    if len(ob.spheres):
+    nb, nc, nw, ns = len(ob.box_center), len(ob.cyl), len(ob.walls), len(ob.spheres)
+    prisms = nb + nc + nw
+    out = np.empty((p.shape[0], prisms + ns + int(ob.floor), 3))
+    if nb:
+        out[:, :nb, :2] = _boxes_xy(p, ob)
+    if nc:
+        out[:, nb:nb + nc, :2] = _cylinders_xy(p, ob)
+    if nw:
+        out[:, nb + nc:prisms, :2] = _walls_xy(p, ob)
+    if prisms:
+        # Every prism spans the floor to its top: one vertical clamp for all of them.
+        top = np.concatenate([ob.box_height, ob.cyl[:, 3], np.full(nw, WALL_HEIGHT)])
+        z = p[:, 2:3]
+        out[:, :prisms, 2] = z - np.minimum(np.maximum(z, 0.0), top[None])
+    if ns:
         d = p[:, None, :] - ob.spheres[None, :, :3]
-        r = np.linalg.norm(d, axis=2, keepdims=True)
-        parts.append(d * np.maximum(1.0 - ob.spheres[None, :, 3:4] / np.maximum(r, 1e-12), 0.0))
+        r = np.sqrt((d * d).sum(axis=2, keepdims=True))
+        out[:, prisms:prisms + ns] = d * np.maximum(1.0 - ob.spheres[None, :, 3:4] / np.maximum(r, 1e-12), 0.0)
     if ob.floor:
-        floor = np.zeros((p.shape[0], 1, 3))
-        floor[:, 0, 2] = np.maximum(p[:, 2], 0.0)
-        parts.append(floor)
-    if not parts:
-        return np.zeros((p.shape[0], 0, 3))
-    return np.concatenate(parts, axis=1)
+        out[:, -1, :2] = 0.0
+        out[:, -1, 2] = np.maximum(p[:, 2], 0.0)
+    return out
 
