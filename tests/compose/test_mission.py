@@ -8,6 +8,7 @@ router port and run folder); the outputs must appear in the host folder
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import pytest
@@ -20,7 +21,7 @@ pytestmark = [pytest.mark.compose, pytest.mark.slow]
 # Wall-clock budget of one mission. The paper scenario allows 180 simulated s;
 # in real time a loaded host runs the simulator slower than the wall clock
 # (it never bursts to catch up), so allow more wall time than that.
-MISSION_WALL_BUDGET_S = 420.0
+MISSION_WALL_BUDGET_S = float(os.environ.get("MOBMAN_COMPOSE_MISSION_BUDGET_S", 420.0))
 STARTUP_BUDGET_S = 240.0
 
 

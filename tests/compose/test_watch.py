@@ -1,6 +1,6 @@
 """Unit tests of the stop-latency helpers the fault tests judge by (no Docker needed)."""
 
-from tests.compose.watch import Sample, arm_still, platform_still, stays, stop_latency
+from tests.compose.watch import Sample, arm_still, last_before, platform_still, stays, stop_latency
 
 
 def moving_then_still(t_stop: float) -> list[Sample]:
@@ -35,3 +35,9 @@ def test_stays_needs_samples_and_all_still():
 def test_arm_still_uses_the_fastest_joint():
     assert arm_still({"qd": [0.0] * 7})
     assert not arm_still({"qd": [0.0] * 6 + [-0.01]})
+
+
+def test_last_before_is_the_state_when_the_fault_happened():
+    samples = moving_then_still(t_stop=1.0)
+    assert last_before(samples, 0.62)["t"] == 0.5
+    assert last_before(samples, 0.0) is None

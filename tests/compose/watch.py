@@ -67,6 +67,12 @@ def stop_latency(samples: Sequence[Sample], fault_at: float, still) -> StopLaten
     return StopLatency(None, None)
 
 
+def last_before(samples: Sequence[Sample], at: float) -> dict | None:
+    """The last message received at or before ``at`` (host monotonic s)."""
+    before = [s for s in samples if s.received <= at]
+    return before[-1].msg if before else None
+
+
 def stays(samples: Sequence[Sample], start: float, end: float, still) -> bool:
     """True when every sample received in [start, end] satisfies ``still`` (and there is one)."""
     window = [s for s in samples if start <= s.received <= end]
