@@ -80,16 +80,15 @@ def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams, point_tasks=()) ->
     if not (np.isfinite(h) and h > 0.0):
         raise IKInputError(f"h must be finite and > 0, got {h}")
 
-    w2 = np.square(params.task_weights)
-    JtW = J.T * w2
+    JtW = J.T * np.square(params.task_weights)
     H = JtW @ J
-    H[np.diag_indices(7)] += params.damping
+    H.flat[::8] += params.damping  # the diagonal of the 7x7
     c = -(JtW @ xdot)
     if params.posture_weight > 0.0:
-        posture = np.zeros(7) if params.posture is None else params.posture
+        pull = params.posture_gain * (-q if params.posture is None else params.posture - q)
         N = nullspace_projector(J)
         H += params.posture_weight * N
-        c -= params.posture_weight * N @ (params.posture_gain * (posture - q))
+        c -= N @ (params.posture_weight * pull)
     for task in point_tasks:
         Jp = _as_finite("point task J", task.J, (3, 7))
         vp = _as_finite("point task v", task.v, (3,))
@@ -108,11 +107,14 @@ def nullspace_projector(J: np.ndarray, eps: float = 1e-6) -> np.ndarray:
     under-projects instead of blowing up.
     """
     JJt = J @ J.T
-    JJt[np.diag_indices(J.shape[0])] += eps
+    JJt.flat[:: J.shape[0] + 1] += eps
     _, X, info = lapack.dposv(JJt, J)
     if info != 0:  # cannot happen for eps > 0 and finite J; fall back rather than fail the tick
         X = np.linalg.lstsq(JJt, J, rcond=None)[0]
-    return np.eye(J.shape[1]) - J.T @ X
+    N = J.T @ X
+    N *= -1.0
+    N.flat[:: J.shape[1] + 1] += 1.0
+    return N
 
 
 def objective(problem: IKProblem, qd: np.ndarray) -> float:
