@@ -33,7 +33,7 @@ from services.sick_lms import protocol as p
 MIRROR_HZ = {1.0: 75.0, 0.5: 32.0, 0.25: 32.0}  # scans/s the mirror allows per resolution
 PACE_CHUNK = 32  # bytes written between pacing sleeps: small enough to keep gaps << 35 ms
 POWER_ON_BAUD = 9600
-TRUNCATE_PAUSE = 0.05  # s of silence after a truncated telegram: beyond the 35 ms inter-byte limit
+TRUNCATE_PAUSE = 0.2  # s of silence after a truncated telegram: well beyond the 35 ms inter-byte limit
 # termios speed codes -> baud; a pty master sees the speed the bridge set on the slave.
 TERMIOS_BAUD = {termios.B9600: 9600, termios.B19200: 19200, termios.B38400: 38400, termios.B500000: 500000}
 

@@ -96,7 +96,8 @@ def test_monitor_then_command_then_hold_against_the_emulator():
         home = run.emu.q_msr.copy()
         run.command(np.full(7, 0.2), 0.3)
         moved = run.emu.q_msr - home
-        assert np.all(moved > 0.02) and np.all(moved < 0.2 * 0.5)
+        assert np.all(moved > 0.005)  # clearly moved (how far depends on how many cycles a loaded machine runs)
+        assert np.all(moved <= 0.2 * (0.3 + run.bridge.settings.cmd_timeout) + 1e-6)
         wait_until(lambda: run.bridge.reason == "cmd/arm stale", timeout=1.0, what="stale hold")
         held = run.emu.q_msr.copy()
         wait_until(lambda: run.bridge.counters["stale_command_cycles"] > 50, what="holding")

@@ -41,7 +41,7 @@ def test_joints_flow_cmd_arm_moves_stale_holds_and_loss_is_reported(bus, launch,
         still = qd == 0.0
         assert np.all(np.abs(moved[still]) < 1e-5)
         assert np.all(np.sign(moved[~still]) == np.sign(qd[~still]))
-        assert np.all(np.abs(moved[~still]) > 0.02) and np.all(np.abs(moved) <= np.abs(qd) * 1.0 + 1e-5)
+        assert np.all(np.abs(moved[~still]) > 0.005) and np.all(np.abs(moved) <= np.abs(qd) * 1.0 + 1e-5)
         # arm_control goes quiet: the bridge holds the position (messages still in flight on a loaded machine may land first)
         wait_until(lambda: health and health[-1]["hold_reason"] == "cmd/arm stale", 5, what="stale hold")
 

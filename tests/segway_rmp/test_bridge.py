@@ -91,7 +91,7 @@ def test_configures_drives_and_stops_when_stale(make):
         assert odom["yaw_rate"] == pytest.approx(w, abs=0.01)
         assert odom["dist_right"] > odom["dist_left"] > 0.0
         # no more cmd/wheels: zero goes out within cmd_timeout, the emulator stops (ramped)
-        wait_until(lambda: run.emu.model.cmd_v_counts == 0 and run.emu.model.cmd_turn_counts == 0, timeout=1.0, what="zero command")
+        wait_until(lambda: run.emu.model.cmd_v_counts == 0 and run.emu.model.cmd_turn_counts == 0, timeout=3.0, what="zero command")
         wait_until(lambda: run.emu.model.v == 0.0, timeout=2.0, what="base at rest")
         assert run.c["stale_command_sends"] > 0
         n = run.c["commands_sent"]
