@@ -13,10 +13,7 @@
 version: "2.4"
 
 x-mobman: &mobman
-  image: mobman:${MOBMAN_TAG:-latest}
-  build:
-    context: .
-    dockerfile: deploy/Dockerfile
+  image: mobman:${MOBMAN_TAG:-latest}   # one image for all; only the router builds it
   init: true                      # tini as PID 1: signals reach python, zombies are reaped
   stop_grace_period: 5s
   restart: on-failure:5           # a crashed service comes back; a clean exit stays down
@@ -42,6 +39,9 @@ x-alive-check: &alive-check
 services:
   router:
     <<: *mobman
+    build:                        # `docker-compose build` builds the shared image once
+      context: .
+      dockerfile: deploy/Dockerfile
     command: >-
       mobman router --zenoh-config deploy/zenoh/router.json5 --listen tcp/0.0.0.0:7447
     restart: on-failure
@@ -108,6 +108,9 @@ services:
       --start-timeout 180
     # a restarted simulator would be a different world: the run is void instead
     restart: "no"
+    # The world must keep real time even when the host is busy: twice the CPU
+    # weight of the other containers (cgroup cpu.shares) when they compete.
+    cpu_shares: 2048
     depends_on:
       router:
         condition: service_healthy
