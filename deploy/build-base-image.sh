@@ -37,13 +37,19 @@ if [[ -z "$mirror" ]]; then
 fi
 mirror="${mirror:-http://deb.debian.org/debian}"
 
-if ! command -v debootstrap >/dev/null 2>&1; then
-    echo "build-base-image: debootstrap is missing; install it with: apt-get install -y debootstrap" >&2
-    exit 1
-fi
 if [[ $(id -u) -ne 0 ]]; then
     echo "build-base-image: debootstrap needs root" >&2
     exit 1
+fi
+if ! command -v debootstrap >/dev/null 2>&1; then
+    # a fresh CI machine: the host's own Debian mirror has it
+    if command -v apt-get >/dev/null 2>&1; then
+        echo "build-base-image: installing debootstrap"
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null
+    else
+        echo "build-base-image: debootstrap is missing and there is no apt-get to install it" >&2
+        exit 1
+    fi
 fi
 
 workdir="$(mktemp -d /tmp/mobman-rootfs.XXXXXX)"

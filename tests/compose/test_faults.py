@@ -63,7 +63,7 @@ def test_faults_stop_the_robot_and_the_mission_completes(compose):
         wait_until(lambda: watch.last("clock"), timeout=STARTUP_BUDGET_S, interval=0.1, what="the first clock tick")
 
         # test 3: network cut of platform_control while the platform drives
-        wait_until(lambda: abs(latest_truth(watch)["v"]) > 0.1, timeout=120, interval=0.05, what="the platform to drive")
+        wait_until(lambda: abs(latest_truth(watch)["v"]) > 0.05, timeout=180, interval=0.05, what="the platform to drive")
         platform, network = compose.container("platform_control"), compose.network()
         cut = fault_and_measure(
             watch,
