@@ -24,6 +24,9 @@ from tests.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 IMAGE_TAG = os.environ.get("MOBMAN_TAG", "latest")
+# pytest-timeout covers fixture set-up: the first compose test may pay a cold
+# image build (2.6 min on a quiet host, 9.4 min measured under heavy load).
+COLD_BUILD_TIMEOUT_S = 900
 
 
 def compose_command() -> list[str]:

@@ -18,10 +18,10 @@ import pytest
 import zenoh
 
 from shared.bus import Bus, BusSettings
-from tests.compose.conftest import ROOT
+from tests.compose.conftest import COLD_BUILD_TIMEOUT_S, ROOT
 from tests.conftest import free_port, wait_until
 
-pytestmark = pytest.mark.compose
+pytestmark = [pytest.mark.compose, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S)]
 
 TLS_DIR = ROOT / "deploy" / "zenoh" / "tls-acl"
 ROBOT = "mm1"

@@ -24,11 +24,13 @@ import time
 import numpy as np
 import pytest
 
+from tests.compose.conftest import COLD_BUILD_TIMEOUT_S
+
 from tests.compose.test_mission import MISSION_WALL_BUDGET_S, STARTUP_BUDGET_S, wait_for_metrics
 from tests.compose.watch import StackWatcher, arm_still, last_before, platform_still, stays, stop_latency
 from tests.conftest import wait_until
 
-pytestmark = [pytest.mark.compose, pytest.mark.slow]
+pytestmark = [pytest.mark.compose, pytest.mark.slow, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S + 900)]
 
 STOP_WITHIN_S = 0.5  # simulated seconds, the requirement of issue 10
 CUT_OFF_S = 3.0  # how long a fault lasts (wall s), longer than the bus lease (2 s)

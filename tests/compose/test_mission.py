@@ -13,10 +13,12 @@ import time
 
 import pytest
 
+from tests.compose.conftest import COLD_BUILD_TIMEOUT_S
+
 from tests.compose.watch import StackWatcher
 from tests.conftest import wait_until
 
-pytestmark = [pytest.mark.compose, pytest.mark.slow]
+pytestmark = [pytest.mark.compose, pytest.mark.slow, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S + 900)]
 
 # Wall-clock budget of one mission. The paper scenario allows 180 simulated s;
 # in real time a loaded host runs the simulator slower than the wall clock

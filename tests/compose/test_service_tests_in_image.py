@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-pytestmark = pytest.mark.compose
+from tests.compose.conftest import COLD_BUILD_TIMEOUT_S
+
+pytestmark = [pytest.mark.compose, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S)]
 
 
 def test_a_service_folder_passes_inside_the_image(compose):

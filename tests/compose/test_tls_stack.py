@@ -16,11 +16,11 @@ import pytest
 import zenoh
 
 from shared.bus import BusSettings
-from tests.compose.conftest import ROOT, ComposeProject
+from tests.compose.conftest import COLD_BUILD_TIMEOUT_S, ROOT, ComposeProject
 from tests.compose.test_acl import TLS_DIR, client_config, open_bus
 from tests.conftest import wait_until
 
-pytestmark = pytest.mark.compose
+pytestmark = [pytest.mark.compose, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S)]
 
 SERVICES = ("localization", "arm_control")
 
