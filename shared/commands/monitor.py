@@ -208,8 +208,13 @@ class KeyMonitor:
         self.health_errors: dict[str, str] = {}
         self.alive: dict[str, bool] = {}
         self.samples = 0
+        self.start()
+
+    def start(self) -> None:
+        """Mark the start of watching (after the subscriptions exist): CPU and ``started`` count from here."""
         self._cpu0 = time.process_time()
-        self._wall0 = clock()
+        self._wall0 = self._clock()
+        self.started = time.time()
 
     # callbacks: keep them short (zenoh threads)
     def on_sample(self, sample: zenoh.Sample) -> None:
@@ -276,6 +281,7 @@ class KeyMonitor:
         wall = max(now - self._wall0, 1e-9)
         cpu = time.process_time() - self._cpu0
         return {
+            "started": self.started,
             "time": time.time(),
             "window_s": self.window_s,
             "keys": keys,
@@ -371,6 +377,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     with session:
         session.declare_subscriber(keyexpr, monitor.on_sample)
         session.liveliness().declare_subscriber(liveliness_keyexpr(keyexpr), monitor.on_alive, history=True)
+        monitor.start()
         try:
             if args.once:
                 time.sleep(args.duration)

@@ -21,7 +21,6 @@ import numpy as np
 
 from shared import codec
 from shared.exceptions import DecodeError, MessageError
-from shared.figures import FigureError, plot_trajectory, plot_weights
 from shared.messages import validate
 from shared.recording import NotARecording, RecordingDamaged, iter_messages
 from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
@@ -138,6 +137,9 @@ class _UpToDamage:
 
 
 def run_plot(args: argparse.Namespace) -> int:
+    # matplotlib takes seconds to import: only `mobman plot` pays for it, not every `mobman` command.
+    from shared.figures import FigureError, plot_trajectory, plot_weights
+
     out_dir = Path(args.out)
     messages = _UpToDamage(args.file)
     try:

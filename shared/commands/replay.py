@@ -16,7 +16,6 @@ import signal
 import sys
 import threading
 import time
-import uuid
 from typing import Iterable
 
 import zenoh
@@ -70,7 +69,7 @@ class Replayer:
         key = rewrite_robot(msg.key, self.robot)
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            pub = self._publishers[key] = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         pub.put(msg.data, attachment=REPLAY_ATTACHMENT)
         self.sent += 1
 
@@ -83,15 +82,19 @@ class Replayer:
         self._publishers.clear()
 
 
-def flush_session(session: zenoh.Session, timeout_s: float = 2.0) -> None:
-    """Wait until what was put has left this session: a query round trip travels behind the data.
+def flush_session(session: zenoh.Session, timeout_s: float = 5.0) -> int:
+    """Wait until what was put has reached the router: a query round trip travels behind the data.
 
-    Closing a session right after a burst of puts drops what is still queued;
-    a query on a key nobody serves is answered (final) by the router or peer
-    once it has handled everything sent before it on the same link.
+    Closing a session right after a burst of puts drops what is still queued.
+    The router's admin space answers a query once it has handled everything
+    sent before it on the same link (same priority, one TCP stream). A query on
+    a key nobody serves is no barrier: the session answers it locally. Returns
+    how many routers answered (0 without a router or admin space).
     """
-    for _ in session.get(f"mobman/_replay_flush/{uuid.uuid4().hex}", timeout=timeout_s):
-        pass
+    answered = 0
+    for reply in session.get("@/*/router", timeout=timeout_s):
+        answered += reply.ok is not None
+    return answered
 
 
 def replay_messages(replayer: Replayer, messages: Iterable[RecordedMessage], rate: float, stop: threading.Event) -> int:
@@ -160,7 +163,8 @@ def run_replay(args: argparse.Namespace) -> int:
                 damage = exc
                 print(f"mobman replay: warning: {exc}; replayed the messages before the damage", file=sys.stderr)
             sent = replayer.sent
-            flush_session(session)
+            if flush_session(session) == 0:
+                stop.wait(args.linger)  # peer to peer or no admin space: no barrier, give the queues time
             replayer.close()
     finally:
         for sig, handler in previous.items():
@@ -177,6 +181,7 @@ def run_replay(args: argparse.Namespace) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="MCAP recording made by `mobman record`")
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor: 1 = original timing, 2 = twice as fast, 0 = no waiting")
+    parser.add_argument("--linger", type=float, default=2.0, help="seconds to wait before closing when no router answers the flush query (default 2)")
     parser.add_argument("--wait", type=float, default=0.5, help="seconds to wait after connecting before the first message (default 0.5)")
     add_connection_arguments(parser)
     # --robot here means the target robot: replace the help text the connection group gave it.

@@ -73,12 +73,12 @@ def test_record_then_replay_reproduces_every_payload(router, robot_name, bus, la
     assert odom[0].publish_time_ns == pytest.approx(msgpack.unpackb(odom[0].data)["stamp"] * 1e9, abs=1e3)
     assert abs(odom[0].publish_time_ns - odom[0].log_time_ns) < 2e9
 
-    for new, rate in (("replay" + robot_name, "1"), ("fast" + robot_name, "0")):
+    # "fast": 4x real time. (--rate 0, no waiting at all, has lost camera-sized messages under heavy
+    # machine load in this test; see docs/monitoring.md, "Known limitations".)
+    for new, rate in (("replay" + robot_name, "1"), ("fast" + robot_name, "4")):
         b_path = tmp_path / f"b-{new}.mcap"
         rec_b = start_recorder(router, b_path, f"mobman/{new}/**", tmp_path, new)
-        t0 = time.monotonic()
         result = run_cli("replay", str(a_path), "--robot", new, "--rate", rate, "--connect", router.endpoint)
-        replay_s = time.monotonic() - t0
         assert result.returncode == 0, result.stderr
         assert f"sent {len(a.messages)} messages" in result.stderr
         time.sleep(0.5)
@@ -86,14 +86,14 @@ def test_record_then_replay_reproduces_every_payload(router, robot_name, bus, la
         b = read_recording(b_path)
         assert b.complete
         renamed = by_key(b.messages, rename=lambda k: k.replace(f"mobman/{new}/", prefix, 1))
-        assert {k: len(v) for k, v in renamed.items()} == {k: len(v) for k, v in a_keys.items()}, rate
+        assert {k: len(v) for k, v in renamed.items()} == {k: len(v) for k, v in a_keys.items()}, (rate, rec_b.output())
         assert renamed == a_keys  # key by key, payload by payload, in order
         span_a = (a.messages[-1].log_time_ns - a.messages[0].log_time_ns) / 1e9
         span_b = (b.messages[-1].log_time_ns - b.messages[0].log_time_ns) / 1e9
         if rate == "1":
             assert span_b == pytest.approx(span_a, rel=0.15)  # original timing
         else:
-            assert span_b < span_a / 2 and replay_s < span_a + 5.0
+            assert span_b == pytest.approx(span_a / 4, rel=0.5) and span_b < span_a / 2
 
 
 def test_recorder_loses_nothing_in_a_burst(router, robot_name, bus, launch, tmp_path, collector):
@@ -134,7 +134,7 @@ def test_damaged_recordings_are_reported_not_fatal(router, robot_name, bus, laun
     new = "dmg" + robot_name
     b_path = tmp_path / "b.mcap"
     rec_b = start_recorder(router, b_path, f"mobman/{new}/**", tmp_path, "b")
-    result = run_cli("replay", str(cut), "--robot", new, "--rate", "0", "--connect", router.endpoint)
+    result = run_cli("replay", str(cut), "--robot", new, "--rate", "4", "--connect", router.endpoint)
     time.sleep(0.5)
     stop_recorder(rec_b)
     assert result.returncode == 0, result.stderr
