@@ -168,3 +168,21 @@ def test_key_monitor_over_a_real_local_session():
     text = render_table(snap)
     assert "mobman/mm1/sensor/odom" in text and "mm1/sim" in text and "wrong_type=2" in text
     assert f"router {ROUTER}" in text
+
+
+def test_connection_settings_default_to_a_client_of_the_run_endpoint():
+    import argparse
+
+    from shared.bus import DEFAULT_ENDPOINT
+    from shared.commands.monitor import add_connection_arguments, connection_settings
+
+    parser = argparse.ArgumentParser()
+    add_connection_arguments(parser)
+    s = connection_settings(parser.parse_args([]), env={})
+    assert s.mode == "client" and s.connect == [DEFAULT_ENDPOINT] and s.robot == "mm1"
+    s = connection_settings(parser.parse_args(["--mode", "peer", "--connect", "tcp/127.0.0.1:1234", "--robot", "r2"]), env={})
+    assert s.mode == "peer" and s.connect == ["tcp/127.0.0.1:1234"] and s.robot == "r2"
+    s = connection_settings(parser.parse_args([]), env={"ZENOH_MODE": "peer", "ZENOH_CONNECT": "tcp/127.0.0.1:9", "MOBMAN_ROBOT": "r3"})
+    assert s.mode == "peer" and s.connect == ["tcp/127.0.0.1:9"] and s.robot == "r3"
+    with pytest.raises(SettingsError):
+        connection_settings(parser.parse_args(["--robot", "a/b"]), env={})
