@@ -27,13 +27,13 @@ import pytest
 from tests.compose.conftest import COLD_BUILD_TIMEOUT_S
 
 from tests.compose.test_mission import MISSION_WALL_BUDGET_S, STARTUP_BUDGET_S, wait_for_metrics
-from tests.compose.watch import StackWatcher, arm_still, last_before, platform_still, stays, stop_latency
+from tests.compose.watch import StackWatcher, arm_still, last_before, platform_still, stop_latency
 from tests.conftest import wait_until
 
 pytestmark = [pytest.mark.compose, pytest.mark.slow, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S + 900)]
 
 STOP_WITHIN_S = 0.5  # simulated seconds, the requirement of issue 10
-CUT_OFF_S = 3.0  # how long a fault lasts (wall s), longer than the bus lease (2 s)
+CUT_OFF_S = 5.0  # how long a fault lasts (wall s), well beyond the bus lease (2 s)
 ARM_MOVING_QD = 0.05  # rad/s: clearly commanded motion, far above the still threshold
 
 
@@ -42,18 +42,30 @@ def latest_truth(watch):
     return msg if msg is not None else {"v": 0.0, "omega": 0.0, "qd": np.zeros(7), "t": 0.0}
 
 
-def fault_and_measure(watch, inject, still, recover) -> dict:
-    """Inject a fault, watch ground truth for CUT_OFF_S, recover; what the robot did meanwhile."""
+def fault_and_measure(watch, service: str, inject, still, recover) -> dict:
+    """Inject a fault, watch for CUT_OFF_S, recover; what the robot and the bus did meanwhile.
+
+    ``stop``: when the robot came to rest for good (until the recovery);
+    ``token_gone_s``: wall s until the router withdrew the service's
+    liveliness token (what the supervisors react to), None if it never did.
+    """
     at = time.monotonic()
     inject()
-    time.sleep(CUT_OFF_S)
+    token_gone_s = None
+    while time.monotonic() - at < CUT_OFF_S:
+        if token_gone_s is None and not watch.is_alive(service):
+            token_gone_s = round(time.monotonic() - at, 2)
+        time.sleep(0.02)
     truth = watch.samples("truth/state")
     recover()
-    latency = stop_latency(truth, at, still)
     state = last_before(truth, at) or {}
+    during = [x.received for x in truth if at <= x.received <= at + CUT_OFF_S]
+    gaps = np.diff([at, *during, at + CUT_OFF_S])
     return {
-        "stop": latency,
-        "held": latency.wall_s is not None and stays(truth, at + latency.wall_s, at + CUT_OFF_S, still),
+        # the longest silence of truth/state during the fault: the rest of the system kept running?
+        "truth_gap_s": round(float(gaps.max()), 2),
+        "stop": stop_latency(truth, at, still, until=at + CUT_OFF_S),
+        "token_gone_s": token_gone_s,
         "v": round(float(state.get("v", float("nan"))), 3),
         "max_qd": round(float(np.max(np.abs(state.get("qd", np.zeros(7))))), 3),
     }
@@ -69,11 +81,16 @@ def test_faults_stop_the_robot_and_the_mission_completes(compose):
         platform, network = compose.container("platform_control"), compose.network()
         cut = fault_and_measure(
             watch,
+            "platform_control",
             inject=lambda: network.disconnect(platform, force=True),
             still=platform_still,
             recover=lambda: network.connect(platform, aliases=["platform_control"]),
         )
-        print(f"platform_control cut off at v = {cut['v']} m/s: {cut['stop']}, held: {cut['held']}")
+        print(f"platform_control cut off at v = {cut['v']} m/s: {cut['stop']}, token withdrawn after {cut['token_gone_s']} s, "
+              f"longest truth/state gap {cut['truth_gap_s']} s")
+        # its zenoh client reconnects by itself (client.json5 retries forever)
+        wait_until(lambda: watch.is_alive("platform_control"), timeout=60, interval=0.1,
+                   what="platform_control back on the bus after reconnecting its network")
 
         # test 2: kill arm_control while the arm moves
         def arm_moving():
@@ -87,16 +104,19 @@ def test_faults_stop_the_robot_and_the_mission_completes(compose):
             if arm.status != "running":  # docker does not restart a container it was told to kill
                 arm.start()
 
-        kill = fault_and_measure(watch, inject=arm.kill, still=arm_still, recover=restart_arm)
-        print(f"arm_control killed at max |qd| = {kill['max_qd']} rad/s: {kill['stop']}, held: {kill['held']}")
+        kill = fault_and_measure(watch, "arm_control", inject=arm.kill, still=arm_still, recover=restart_arm)
+        print(f"arm_control killed at max |qd| = {kill['max_qd']} rad/s: {kill['stop']}, token withdrawn after {kill['token_gone_s']} s, "
+              f"longest truth/state gap {kill['truth_gap_s']} s")
+        wait_until(lambda: watch.is_alive("arm_control"), timeout=120, interval=0.1,
+                   what="arm_control back on the bus after its restart")
 
         metrics = wait_for_metrics(compose, MISSION_WALL_BUDGET_S)
     print(f"mission after the faults: success={metrics.get('success')}")
 
-    assert cut["stop"].sim_s is not None, "the platform never came to rest while platform_control was cut off"
-    assert cut["held"], "the platform moved again while platform_control was cut off"
-    assert cut["stop"].sim_s <= STOP_WITHIN_S, f"platform rest after {cut['stop']} (from v = {cut['v']} m/s)"
-    assert kill["stop"].sim_s is not None, "the arm never held still after arm_control died"
-    assert kill["held"], "the arm moved while arm_control was dead"
+    assert cut["token_gone_s"] is not None, "platform_control's liveliness token outlived the network cut"
+    assert kill["token_gone_s"] is not None, "arm_control's liveliness token outlived its container"
+    assert cut["stop"].sim_s is not None, "the platform was not at rest at the end of the network cut"
+    assert cut["stop"].sim_s <= STOP_WITHIN_S, f"platform at rest after {cut['stop']} (from v = {cut['v']} m/s)"
+    assert kill["stop"].sim_s is not None, "the arm was not holding still at the end of arm_control's death"
     assert kill["stop"].sim_s <= STOP_WITHIN_S, f"arm still after {kill['stop']} (from max |qd| = {kill['max_qd']} rad/s)"
     assert metrics["success"] is True, json.dumps(metrics, indent=1)[:3000]

@@ -25,6 +25,19 @@ def test_no_rest_gives_none():
     assert stop_latency(samples, fault_at=0.5, still=platform_still) == (None, None)
 
 
+def test_passing_through_zero_is_not_rest():
+    samples = moving_then_still(t_stop=1.0)
+    # a sample at rest at t = 0.6, then moving again until t = 1.0
+    samples[12] = Sample(samples[12].received, dict(samples[12].msg, v=0.0))
+    lat = stop_latency(samples, fault_at=0.52, still=platform_still)  # last sample before: t = 0.4
+    assert lat.sim_s == 0.6
+
+
+def test_moving_at_the_end_of_the_window_gives_none():
+    samples = moving_then_still(t_stop=1.0)
+    assert stop_latency(samples, fault_at=0.5, still=platform_still, until=0.9) == (None, None)
+
+
 def test_stays_needs_samples_and_all_still():
     samples = moving_then_still(t_stop=1.0)
     assert stays(samples, 1.2, 2.0, platform_still)

@@ -52,19 +52,25 @@ def arm_still(msg: dict) -> bool:
     return float(np.max(np.abs(np.asarray(msg["qd"], dtype=float)))) < ARM_STILL_QD
 
 
-def stop_latency(samples: Sequence[Sample], fault_at: float, still) -> StopLatency:
-    """Latency from ``fault_at`` (host monotonic s) to the first sample for which ``still`` holds.
+def stop_latency(samples: Sequence[Sample], fault_at: float, still, until: float | None = None) -> StopLatency:
+    """Latency from ``fault_at`` (host monotonic s) until the robot is at rest *for good*.
 
-    The simulated start is the sim time ``t`` of the last sample received
-    before the fault (the robot's state when it happened).
+    At rest for good: ``still`` holds for that sample and every later one
+    received up to ``until`` (default: the last sample). A robot passing
+    through zero speed and moving on is not at rest. The simulated start is
+    the sim time ``t`` of the last sample received before the fault (the
+    robot's state when it happened).
     """
     before = [s for s in samples if s.received <= fault_at]
-    after = [s for s in samples if s.received > fault_at]
-    t_fault = before[-1].msg["t"] if before else (after[0].msg["t"] if after else None)
-    for s in after:
-        if still(s.msg):
-            return StopLatency(round(s.msg["t"] - t_fault, 3), round(s.received - fault_at, 3))
-    return StopLatency(None, None)
+    after = [s for s in samples if fault_at < s.received and (until is None or s.received <= until)]
+    if not after or not still(after[-1].msg):
+        return StopLatency(None, None)
+    first_of_rest = len(after) - 1
+    while first_of_rest > 0 and still(after[first_of_rest - 1].msg):
+        first_of_rest -= 1
+    rest = after[first_of_rest]
+    t_fault = before[-1].msg["t"] if before else after[0].msg["t"]
+    return StopLatency(round(rest.msg["t"] - t_fault, 3), round(rest.received - fault_at, 3))
 
 
 def last_before(samples: Sequence[Sample], at: float) -> dict | None:
@@ -88,11 +94,13 @@ class StackWatcher:
         self._bus = Bus(BusSettings(robot=robot, mode="client", connect=[endpoint]), name="compose-test")
         self._lock = threading.Lock()
         self.series: dict[str, list[Sample]] = {k: [] for k in self.KEYS}
+        self.alive: set[str] = set()  # services whose liveliness token the router holds
 
     def __enter__(self) -> "StackWatcher":
         self._bus.open()
         for key in self.KEYS:
             self._bus.subscribe(key, self._on_message)
+        self._bus.watch_liveliness("alive/*", self._on_alive)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -102,6 +110,15 @@ class StackWatcher:
         sample = Sample(time.monotonic(), msg)
         with self._lock:
             self.series[key].append(sample)
+
+    def _on_alive(self, suffix: str, alive: bool) -> None:
+        name = suffix.rsplit("/", 1)[-1]
+        with self._lock:
+            (self.alive.add if alive else self.alive.discard)(name)
+
+    def is_alive(self, service: str) -> bool:
+        with self._lock:
+            return service in self.alive
 
     def samples(self, key: str) -> list[Sample]:
         with self._lock:
