@@ -91,9 +91,11 @@ def up_to_first_tick(runs: int) -> None:
         env = dict(os.environ, COMPOSE_PROJECT_NAME=project, MOBMAN_ROUTER_PORT=str(port), MOBMAN_RUN=run_dir.name)
         base = [*compose_command(), "-f", str(ROOT / "docker-compose.yml"), "-p", project]
         try:
+            start = time.monotonic()
+            # `up -d` returns once the router is healthy and every container is created;
+            # the simulator's tick 0 waits for all services, so a watcher opened now sees it.
+            subprocess.run([*base, "up", "-d"], cwd=ROOT, env=env, check=True, capture_output=True)
             with StackWatcher(f"tcp/127.0.0.1:{port}") as watch:
-                start = time.monotonic()
-                subprocess.run([*base, "up", "-d"], cwd=ROOT, env=env, check=True, capture_output=True)
                 while watch.last("clock") is None:
                     if time.monotonic() - start > 300:
                         raise SystemExit("no clock tick within 300 s of `up`")
