@@ -41,7 +41,11 @@ LASER_RESOLUTION = 0.01  # m, centimetre mode
 # --- KUKA LWR 4 on the platform ----------------------------------------------
 ARM_MOUNT = (0.05, 0.0, 0.62)  # x, y, z of the arm base in the platform frame (base z up)
 TOOL_OFFSET = 0.16  # m, flange to the tool centre point (PG70 with fingers)
-ARM_HOME = (0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0)  # rad, DESIGN §5 default home
+# rad, the retract configuration: folded forward over the base, the tool 0.42 m ahead of the
+# arm base at 0.2 m above it, pointing down. DESIGN §5 shows (0, 0.6, 0, -1.6, 0, 0.9, 0),
+# which folds the arm backwards (tool 0.55 m behind the base, outside the footprint) and
+# leaves front targets at the elbow and wrist limits; see docs/arm.md.
+ARM_HOME = (0.0, -0.3, 0.0, 2.0, 0.0, -0.8, 0.0)
 # Joint accelerations are not given by KUKA for FRI; this is a conservative choice.
 JOINT_ACCEL_LIMITS = tuple([math.radians(300.0)] * 7)  # rad/s^2
 

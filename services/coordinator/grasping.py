@@ -17,13 +17,16 @@ from shared.scenario import Scenario
 
 # Horizontal distance from the platform origin to the grasp point. The stand point
 # must leave the platform's safety distance D_s to every obstacle, or the obstacle
-# behaviour keeps the platform from ever settling there; from 0.80 m (0.95 m when
-# the platform stops d_threshold_mobile short) a horizontal grasp at table height
-# puts the wrist 0.5-0.7 m from the shoulder, inside the LWR's 0.79 m.
-STAND_DISTANCE = 0.80  # m
+# behaviour keeps the platform from ever settling there. From the forward home
+# (shared/robot.py ARM_HOME) the LWR reaches a horizontal grasp at table height
+# from 0.75 to 1.05 m and a place at box height (0.54 m) up to 0.95 m (IK check,
+# docs/coordinator.md); 0.90 m leaves room for the platform stopping short or long.
+STAND_DISTANCE = 0.88  # m
 STAND_CLEARANCE = robot.FOOTPRINT_RADIUS + PlatformParams().safety_distance + 0.05  # m, free space around a stand point
 STAND_CANDIDATES = 72  # directions tried around the target (every 5 degrees)
-STAND_DISTANCE_MAX = 1.00  # m, the farthest stand point tried (a wide place box needs more room)
+STAND_DISTANCE_MAX = 0.92  # m, the farthest stand point tried (a wide place box needs more room)
+OPEN_CLEARANCE = 1.2  # m, clearance beyond this counts as open floor
+OPENNESS_WEIGHT = 2.0  # m of driving worth one metre of clearance
 PLACE_DROP = 0.015  # m, the object is released this far above the place surface
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
 
@@ -32,40 +35,45 @@ class NoStandPoint(ValueError):
     """No point around a target is clear enough for the platform."""
 
 
-def clearance(sc: Scenario, p_xy: np.ndarray) -> float:
-    """Distance from a floor point to the nearest wall or static obstacle (m)."""
-    p = np.asarray(p_xy, dtype=float)
+def clearance(sc: Scenario, p_xy, ignore_around=None) -> float:
+    """Distance from a floor point to the nearest wall or static obstacle (m).
+
+    ``ignore_around``: a floor point; obstacles whose footprint holds it (the
+    table under the object, the box under the place) are left out.
+    """
+    p = np.asarray(p_xy, dtype=float)[:2]
     best = math.inf
-    segs = sc.segments()
-    if len(segs):
-        a, b = segs[:, 0, :], segs[:, 1, :]
+    for wall in sc.walls:
+        a, b = np.asarray(wall.start, dtype=float), np.asarray(wall.end, dtype=float)
         ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0.0, 1.0)
-        d = np.linalg.norm(a + t[:, None] * ab - p, axis=1)
-        best = min(best, float(d.min()))
-    circles = sc.circles()
-    if len(circles):
-        d = np.linalg.norm(circles[:, :2] - p, axis=1) - circles[:, 2]
-        best = min(best, float(d.min()))
+        t = float(np.clip((p - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0))
+        best = min(best, float(np.linalg.norm(a + t * ab - p)))
+    for ob in sc.obstacles:
+        if ignore_around is not None and ob.footprint_distance(ignore_around) <= 0.0:
+            continue
+        best = min(best, ob.footprint_distance(p))
     return best
 
 
 def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE) -> np.ndarray:
-    """The clear floor point nearest to ``from_xy`` at ``distance`` from the target.
+    """The best clear floor point at ``distance`` from the target, seen from ``from_xy``.
 
+    Best: short to drive to, and open (clearance counts up to OPEN_CLEARANCE), so
+    the platform is not sent into a pocket between obstacles it cannot settle in.
     When no direction is clear at ``distance``, farther rings are tried up to
     STAND_DISTANCE_MAX. Raises NoStandPoint when every one is blocked.
     """
     target = np.asarray(target_xy, dtype=float)[:2]
     start = np.asarray(from_xy, dtype=float)[:2]
-    for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.04):
+    for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.02):
         best, best_cost = None, math.inf
         for k in range(STAND_CANDIDATES):
             a = 2.0 * math.pi * k / STAND_CANDIDATES
             p = target + ring * np.array([math.cos(a), math.sin(a)])
             if clearance(sc, p) < STAND_CLEARANCE:
                 continue
-            cost = float(np.linalg.norm(p - start))
+            openness = min(clearance(sc, p, ignore_around=target), OPEN_CLEARANCE)
+            cost = float(np.linalg.norm(p - start)) - OPENNESS_WEIGHT * openness
             if cost < best_cost:
                 best, best_cost = p, cost
         if best is not None:

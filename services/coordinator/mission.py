@@ -37,6 +37,9 @@ from services.coordinator import grasping
 ACQUIRED_WEIGHT = 0.7  # |w_acquisition| above this: the arm is acting on its target
 PREGRASP_TOL = (0.03, 0.12)  # m, rad: close enough to the pre-grasp to look for the marker
 PLACE_TOL = (0.015, 0.08)  # m, rad
+PLACE_SETTLED_TOL = (0.04, 0.12)  # m, rad: this close and no longer moving also counts
+SETTLED_S = 1.5  # s without moving more than SETTLED_MOTION
+SETTLED_MOTION = 0.003  # m
 REACH_TOL = 0.006  # m
 LIFT_TOL = 0.012  # m
 MARKER_UNSEEN_S = 4.0  # at the pre-grasp without a marker this long: retry
@@ -112,6 +115,7 @@ class Mission:
     _place: np.ndarray | None = None
     _close: bool = False
     _started: bool = False
+    _settle_ref: tuple[float, np.ndarray] | None = None
 
     def __post_init__(self):
         self.records = [TaskRecord(t.pick) for t in self.scenario.tasks]
@@ -190,6 +194,17 @@ class Mission:
         dp, dr = grasping.pose_distance(obs.tool, target)
         return abs(obs.w_acquisition) >= ACQUIRED_WEIGHT and dp <= tol[0] and dr <= tol[1]
 
+    def _settled_near(self, obs: Observation, target: np.ndarray, tol: tuple[float, float]) -> bool:
+        """Within ``tol`` and still for SETTLED_S: the arm has come as close as it will."""
+        if not self._acquired(obs, target, tol):
+            self._settle_ref = None
+            return False
+        p = obs.tool[:3, 3]
+        if self._settle_ref is None or np.linalg.norm(p - self._settle_ref[1]) > SETTLED_MOTION:
+            self._settle_ref = (obs.t, p.copy())
+            return False
+        return obs.t - self._settle_ref[0] >= SETTLED_S
+
     def _phase_approach(self, obs: Observation) -> None:
         if not self._acquired(obs, self._pregrasp, PREGRASP_TOL):
             self._unseen_since = None
@@ -247,7 +262,7 @@ class Mission:
             self._close = False
             self._next_task(obs)
             return
-        if self._acquired(obs, self._place, PLACE_TOL):
+        if self._acquired(obs, self._place, PLACE_TOL) or self._settled_near(obs, self._place, PLACE_SETTLED_TOL):
             self._close = False
             self._enter("release", obs.t)
 

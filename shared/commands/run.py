@@ -25,6 +25,9 @@ from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 CONTROLLERS = ("localization", "perception", "platform_control", "arm_control", "coordinator")
+# What --record keeps: everything but the camera frames (230 kB each, 20 a second).
+RECORDED = ("clock", "sensor/odom", "sensor/scan", "sensor/joints", "sensor/gripper", "state/**", "perception/**",
+            "coord/**", "cmd/**", "truth/**", "telemetry/**", "health/**")
 START_TIMEOUT_S = 60.0
 
 
@@ -176,6 +179,10 @@ def run(args: argparse.Namespace) -> int:
             bus.watch_liveliness("alive/*", lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
             for key in RunRecorder.KEYS:
                 bus.subscribe(key, recorder.on_message)
+            if args.record:
+                keys = [f"mobman/{robot}/{k}" for k in RECORDED]
+                procs.start("record", [sys.executable, "-m", "shared.cli", "record", "-o", args.record, "--quiet",
+                                       "--connect", args.listen, "--robot", robot, *keys])
             for name in CONTROLLERS:
                 procs.start(name, [sys.executable, "-m", f"services.{name}"])
             ended_by = _wait_for(lambda: all(n in alive for n in CONTROLLERS), procs, interrupted, START_TIMEOUT_S, "controllers")
@@ -185,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
                 ended_by = _mission_loop(args, scenario, recorder, procs, interrupted, wall0)
             procs.stop(["sim"])
             time.sleep(0.3)  # let the last messages arrive
+            if args.record:
+                procs.stop(["record"], timeout=10.0)
     except RuntimeError as exc:
         print(f"mobman run: {exc}", file=sys.stderr)
         ended_by = "startup_failed"
@@ -264,6 +273,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", help="robot name (default mm1, env MOBMAN_ROBOT)")
     p.add_argument("--max-wall", type=float, help="give up after this many wall seconds")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--record", metavar="FILE.mcap", help="also record the run's key space (all but camera frames) into MCAP")
 
 
 def register(subparsers) -> None:

@@ -39,8 +39,8 @@ class CompetitionParams:
 class TopLevelParams:
     """Eq. 4–7 of the upper level."""
 
-    k_alpha_mobile: float = 4.0  # 1/m, Eq. 4 steepness
-    d_threshold_mobile: float = 0.15  # m, Eq. 4: platform stops within this of its target
+    k_alpha_mobile: float = 8.0  # 1/m, Eq. 4 steepness (tuned in the mission: a sharp stop at the stand point)
+    d_threshold_mobile: float = 0.10  # m, Eq. 4: platform stops within this of its target (mission-tuned)
     k_alpha_manip: float = 4.0  # 1/m, Eq. 5-6 steepness
     d_threshold_manip: float = 0.6  # m, Eq. 5-6: arm acquires within this (must exceed mobile's)
     k_gamma_retract: float = 10.0  # 1/rad, Eq. 7 steepness
@@ -69,7 +69,7 @@ class PlatformParams:
     v_max: float = robot.V_MAX  # m/s, Eq. 14
     lambda_obs_phi: float = 2.5  # 1/s, Eq. 15 repellor strength per obstacle (tuned in the closed loop)
     c_obs: float = 1.5  # 1/m, Eq. 15 decay with distance
-    safety_distance: float = 0.25  # m, D_s of sigma_i (Eq. 15), clearance beyond the footprint
+    safety_distance: float = 0.20  # m, D_s of sigma_i (Eq. 15), clearance beyond the footprint (mission-tuned)
     # "1" in sigma_i = arcsin((1 + D_s)/(1 + d)) is the robot radius when d is measured from the
     # footprint (then the gap condition is exact, see platform.obstacle_sigma).
     sigma_radius: float = robot.FOOTPRINT_RADIUS  # m
@@ -79,7 +79,7 @@ class PlatformParams:
     alpha_tar: float = 0.5  # Section III-C: +alpha_tar with a target, -alpha_tar without
     r_gain: float = 3.0  # Eq. 18 gain
     r_limit: float = 1.5  # Eq. 18, >= 1
-    rho_0: float = 1.0 / 1.5  # 1/m, Eq. 19-20: obstacles closer than 1.5 m activate avoidance
+    rho_0: float = 1.0 / 0.8  # 1/m, Eq. 19-20: obstacles closer than 0.8 m activate avoidance (mission-tuned)
     sigma_rho: float = 0.3  # 1/m, Eq. 20
     d_min: float = 1e-3  # m, distances are clamped to this so 1/d (Eq. 21) stays finite
     # Extension: within this of the target Eq. 13 is faded linearly to 0, so pose noise around

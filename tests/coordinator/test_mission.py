@@ -127,3 +127,29 @@ def test_dropping_the_object_in_transport_fails_the_task(scenario):
     assert mis.phase == "transport"
     mis.update(obs(3.0, lift, holding=None))
     assert mis.finished and mis.records[0].failed == "object dropped during transport"
+
+
+def test_release_when_the_arm_settles_just_outside_the_tight_tolerance(scenario):
+    mis = Mission(scenario)
+    pre = mis.update(obs(0.0, np.eye(4))).tool_target
+    mis.update(obs(1.0, pre, visible=True))
+    mis.update(obs(1.1, pre, visible=True, aligned=True))
+    reach = mis.update(obs(1.7, pre, visible=True, aligned=True)).tool_target
+    mis.update(obs(2.0, reach))
+    lift = mis.update(obs(2.1, reach, holding="bottle")).tool_target
+    place = mis.update(obs(2.2, lift, holding="bottle")).tool_target
+    near = place.copy()
+    near[2, 3] += 0.025  # 2.5 cm above: outside PLACE_TOL, inside PLACE_SETTLED_TOL
+    t = 3.0
+    while t < 3.0 + m.SETTLED_S - 0.1:
+        assert mis.update(obs(t, near, holding="bottle")).phase == "transport"
+        t += 0.05
+    t += 0.3
+    assert mis.update(obs(t, near, holding="bottle")).phase == "release"
+
+
+def test_stand_points_prefer_open_floor(scenario):
+    place = scenario.tasks[0].place
+    p = grasping.stand_point(scenario, place[:2], (2.8, 3.0))
+    # the pillar beside the box is avoided: open floor around the stand point
+    assert grasping.clearance(scenario, p, ignore_around=place[:2]) >= 0.9
