@@ -87,7 +87,7 @@ services:
 
   coordinator:
     <<: *mobman
-    command: python -m services.coordinator --out /runs/${MOBMAN_RUN:-latest}
+    command: python -m services.coordinator --out /runs/${MOBMAN_RUN:-latest} --exit-when-done
     # A finished mission exits 0 or 1 (task failed): neither is restarted,
     # a restarted coordinator would start the mission over.
     restart: "no"

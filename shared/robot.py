@@ -32,6 +32,7 @@ A_MAX = 0.8  # m/s^2, linear acceleration limit enforced by platform control and
 YAW_RATE_MAX = 1.5  # rad/s
 YAW_ACC_MAX = 3.0  # rad/s^2
 COMMAND_TIMEOUT = 0.4  # s, the RMP holds a command this long, then treats it as zero
+BRIDGE_COMMAND_TIMEOUT = 0.2  # s, the segway_rmp bridge sends zeros once cmd/wheels is this old
 
 # --- SICK LMS291 -------------------------------------------------------------
 LASER_MOUNT = (0.25, 0.0, 0.30)  # x, y, z in the platform frame, facing forward

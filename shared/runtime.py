@@ -32,6 +32,7 @@ from shared.bus import Bus, BusSettings, add_bus_arguments, bus_settings_from_ar
 from shared.exceptions import MessageError, MobmanError, SettingsError
 
 TIME_MODES = ("lockstep", "realtime")
+ABSENT_WAIT_S = 0.05  # s, lockstep wait for an input that already missed a timeout
 HEALTH_PERIOD_S = 1.0
 
 
@@ -305,6 +306,11 @@ class Service:
         """Outputs to send when ``step`` raised: override to command a ramped stop."""
         return {}
 
+    def on_start(self, node: "Node") -> None:
+        """Called once the node is open, before the inputs are subscribed (extra listeners go here)."""
+
+    exit_code: int = 0  # what main_for returns after the loop ends
+
     def health_extra(self) -> dict:
         return {}
 
@@ -329,6 +335,10 @@ class ServiceRunner:
         self._alive: set[str] = set()
         self._last_tick_done: int | None = None
         self._step_errors = 0
+        # Inputs that did not come within the lockstep timeout: waited for only
+        # ABSENT_WAIT_S from then on, until they show up again, so a dead producer
+        # costs one timeout and not one per tick (the controllers then ramp down quickly).
+        self._absent: set[str] = set()
 
     # callbacks: store and notify, nothing else
     def _on_input(self, key: str, msg: dict) -> None:
@@ -339,6 +349,7 @@ class ServiceRunner:
             tick = msg.get("tick")
             if tick is not None and key in self._by_tick:
                 self._by_tick[key][tick] = msg
+            self._absent.discard(key)
             self._cv.notify()
 
     def _on_clock(self, _key: str, msg: dict) -> None:
@@ -371,11 +382,15 @@ class ServiceRunner:
         bus.watch_liveliness("alive/*", self._on_alive)
 
     # lockstep ------------------------------------------------------------------
-    def _ready(self, tick: int) -> bool:
+    def _missing(self, tick: int, waited: float) -> list[str]:
+        """Required inputs of ``tick`` not yet here (absent ones only for ABSENT_WAIT_S)."""
+        out = []
         for key, spec in self.service.inputs.items():
             if spec.required and (tick - spec.lag) >= 0 and (tick - spec.lag) not in self._by_tick[key]:
-                return False
-        return True
+                if key in self._absent and waited >= ABSENT_WAIT_S:
+                    continue
+                out.append(key)
+        return out
 
     def _lockstep_context(self, tick: int, stamp: float, dt: float) -> StepContext:
         inputs, fresh = {}, set()
@@ -407,9 +422,11 @@ class ServiceRunner:
                 if self._pending:
                     tick, stamp, dt, arrival = self._pending[0]
                     waited = time.monotonic() - arrival
-                    if self._ready(tick) or waited >= self.settings.lockstep_timeout:
-                        if waited >= self.settings.lockstep_timeout:
+                    missing = self._missing(tick, waited)
+                    if not missing or waited >= self.settings.lockstep_timeout:
+                        if missing:
                             self.node.health.count("lockstep_timeouts")
+                            self._absent.update(missing)
                         self._pending.popleft()
                         self._last_tick_done = tick
                         return self._lockstep_context(tick, stamp, dt)
@@ -462,6 +479,7 @@ class ServiceRunner:
                 self.node.bus.drops.drop("unencodable_output", str(exc), key)
 
     def run(self) -> None:
+        self.service.on_start(self.node)
         self.subscribe()
         self.node.announce()
         stopping = self.node.stopping
@@ -504,4 +522,4 @@ def main_for(service_cls: type[Service], argv: list[str] | None = None) -> int:
         return 2
     with Node(settings, health_extra=service.health_extra, announce=False) as node:
         ServiceRunner(service, node).run()
-    return 0
+    return service.exit_code

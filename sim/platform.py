@@ -92,8 +92,13 @@ def wheel_speeds_to_body(u_left: float, u_right: float) -> tuple[float, float]:
 
 
 def command_target(cmd: WheelCommand | None, now: float) -> tuple[float, float]:
-    """Body speeds the RMP aims for: the command, or zero when it is older than COMMAND_TIMEOUT."""
-    if cmd is None or now - cmd.stamp > robot.COMMAND_TIMEOUT:
+    """Body speeds the RMP aims for: the command, or zero when it is older than the time-out.
+
+    The simulator stands in for the RMP *and* its bridge (services/segway_rmp), so a
+    command counts for ``BRIDGE_COMMAND_TIMEOUT`` (the bridge then sends zeros); the
+    RMP's own hold, COMMAND_TIMEOUT, is the longer bound behind it.
+    """
+    if cmd is None or now - cmd.stamp > min(robot.BRIDGE_COMMAND_TIMEOUT, robot.COMMAND_TIMEOUT):
         return 0.0, 0.0
     if not (math.isfinite(cmd.u_left) and math.isfinite(cmd.u_right)):
         return 0.0, 0.0

@@ -82,6 +82,9 @@ class _Inbox:
     by_tick: dict[str, dict[int, dict]] = field(default_factory=lambda: {k: {} for k in COMMAND_KEYS})
     latest: dict[str, dict] = field(default_factory=dict)
     alive: set[str] = field(default_factory=set)
+    # Commands that missed a whole timeout are waited for only ABSENT_WAIT_S until they
+    # come again: a dead commander costs one timeout, not one per tick.
+    absent: set[str] = field(default_factory=set)
 
     def on_command(self, key: str, msg: dict) -> None:
         with self.cv:
@@ -89,6 +92,7 @@ class _Inbox:
             if tick is not None:
                 self.by_tick[key][tick] = msg
             self.latest[key] = msg
+            self.absent.discard(key)
             self.cv.notify_all()
 
     def on_alive(self, suffix: str, alive: bool) -> None:
@@ -99,16 +103,19 @@ class _Inbox:
 
     def wait_tick(self, tick: int, timeout: float, stopping: threading.Event) -> dict[str, dict | None]:
         """The commands stamped tick, waiting up to timeout s; missing ones are None."""
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline = start + timeout
         with self.cv:
             while not stopping.is_set():
-                if all(tick in self.by_tick[k] for k in COMMAND_KEYS):
+                waited = time.monotonic() - start
+                if all(tick in self.by_tick[k] or (k in self.absent and waited >= ABSENT_WAIT_S) for k in COMMAND_KEYS):
                     break
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
                 self.cv.wait(min(remaining, 0.05))
             got = {k: self.by_tick[k].get(tick) for k in COMMAND_KEYS}
+            self.absent.update(k for k, m in got.items() if m is None)
             for buf in self.by_tick.values():
                 for t in [t for t in buf if t <= tick]:
                     del buf[t]
@@ -121,6 +128,9 @@ class _Inbox:
             for buf in self.by_tick.values():
                 buf.clear()
             return got
+
+
+ABSENT_WAIT_S = 0.05  # s
 
 
 def commands_from_messages(msgs: dict[str, dict | None], lockstep: bool) -> Commands:

@@ -86,7 +86,9 @@ class Router:
     def __init__(self, tmp_path: Path):
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # a test router stands alone: inside a container the environment points at the compose router
+        env = {k: v for k, v in os.environ.items() if not k.startswith("ZENOH_")}
+        env["PYTHONUNBUFFERED"] = "1"
         self.process = Process(
             [sys.executable, "-m", "shared.commands.router", "--listen", self.endpoint],
             env,

@@ -153,6 +153,11 @@ class RunRecorder:
                 "max_position_error_m": round(max(errors), 4) if errors else None,
                 "rms_heading_error_deg": _rms(heading),
             },
+            "final_state": {
+                "v_mps": _finite_or_none(truth.get("v")),
+                "omega_radps": _finite_or_none(truth.get("omega")),
+                "max_abs_qd_radps": round(float(np.max(np.abs(truth.get("qd", np.zeros(7))))), 4) if truth else None,
+            },
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
                 "joint_limit_violations": int(counters.get("arm_position_clips", 0) + counters.get("arm_velocity_clips", 0)),

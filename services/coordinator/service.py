@@ -11,7 +11,8 @@ resumes only when everything is back.
 
 from __future__ import annotations
 
-import math
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ from shared.scenario import DEFAULT_SCENARIO, load_scenario
 
 from services.coordinator.alignment import MarkerAlignment
 from services.coordinator.mission import Mission, Observation
+from services.coordinator.recorder import RunRecorder
 
 WATCHED = ("sim", "localization", "perception", "platform_control", "arm_control")
 # No target (mission done): the arm retracts and the platform has nothing to reach.
@@ -53,7 +55,9 @@ class Coordinator(Service):
     def add_arguments(cls, parser) -> None:
         parser.add_argument("--scenario", default=None, help="scenario file (env MOBMAN_SCENARIO; default: the bundled paper scenario)")
         parser.add_argument("--watch", default=",".join(WATCHED), help="services whose liveliness the supervisor requires")
-        parser.add_argument("--out", default=None, help="write the run outputs (metrics.json, timeline.csv, figures) here")
+        parser.add_argument("--out", default=None, help="record the run and write its outputs (metrics.json, timeline.csv, figures) here")
+        parser.add_argument("--exit-when-done", action="store_true",
+                            help="with --out: exit once the outputs are written (0 success, 1 failure)")
 
     def __init__(self, settings):
         super().__init__(settings)
@@ -68,6 +72,42 @@ class Coordinator(Service):
         self.stopped_ticks = 0
         self.stop_reason = "starting"
         self.last_plan = None
+        self.out = Path(settings.args.out) if settings.args.out else None
+        self.exit_when_done = bool(settings.args.exit_when_done)
+        self.recorder = RunRecorder(self.scenario) if self.out else None
+        self._node = None
+        self._writing: threading.Thread | None = None
+        self._started_wall = time.monotonic()
+
+    def on_start(self, node) -> None:
+        """With --out, listen to the run (ground truth included: for the report, never for control)."""
+        self._node = node
+        if self.recorder is not None:
+            for key in RunRecorder.KEYS:
+                node.bus.subscribe(key, self.recorder.on_message)
+
+    def _maybe_write_outputs(self, ctx: StepContext) -> None:
+        if self.recorder is None or self._writing is not None:
+            return
+        truth_t = (self.recorder.last_truth or {}).get("t", 0.0)
+        if self.mission.finished:
+            ended_by = "done"
+        elif truth_t >= self.scenario.max_time:
+            ended_by = "max_time"
+        else:
+            return
+
+        def write():
+            wall = time.monotonic() - self._started_wall
+            metrics = self.recorder.write(self.out, wall, ended_by)
+            self._node.log.info("run outputs in %s: success=%s (%s)", self.out, metrics["success"], ended_by)
+            self.exit_code = 0 if metrics["success"] else 1
+            if self.exit_when_done:
+                self._node.stopping.set()
+
+        # plotting takes seconds: never inside the control step
+        self._writing = threading.Thread(target=write, name="run-outputs", daemon=True)
+        self._writing.start()
 
     # -- supervisor ------------------------------------------------------------
     def _stop_reason(self, ctx: StepContext) -> str | None:
@@ -108,6 +148,7 @@ class Coordinator(Service):
         }
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
+        self._maybe_write_outputs(ctx)
         reason = self._stop_reason(ctx)
         pose_msg, joints, gripper, marker = (ctx.inputs[k] for k in self.inputs)
         if reason is not None or any(m is None for m in (pose_msg, joints, gripper, marker)):

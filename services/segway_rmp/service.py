@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 
+from shared import robot
 from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, build_parser, settings_from_args, setup_logging
 from services.segway_rmp import protocol as p
@@ -27,7 +28,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--channel", default="can0", help="CAN channel: can0, /dev/ttyACM0 for slcan, ... (env MOBMAN_CHANNEL)")
     parser.add_argument("--bitrate", type=int, default=500000, help="CAN bit rate; the RMP uses 500 kbit/s (env MOBMAN_BITRATE)")
     parser.add_argument("--command-rate", type=float, default=50.0, help="Hz of 0x413, 10..100 (env MOBMAN_COMMAND_RATE)")
-    parser.add_argument("--cmd-timeout", type=float, default=0.2, help="s after which cmd/wheels is stale and zero is sent")
+    parser.add_argument("--cmd-timeout", type=float, default=robot.BRIDGE_COMMAND_TIMEOUT, help="s after which cmd/wheels is stale and zero is sent")
     parser.add_argument("--turn-scale", choices=sorted(p.TURN_SCALES), default="deg7.8", help="0x413 turn units: deg/s x 7.8 or rad/s x 1024/pi")
     parser.add_argument("--velocity-scale", type=int, default=16, help="configuration 10 sent at start-up, 0..16 (x1/16)")
     parser.add_argument("--slcan-open-wait", type=float, default=2.0, help="s to wait after opening an slcan port")

@@ -11,6 +11,7 @@ Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -29,6 +30,7 @@ CONTROLLERS = ("localization", "perception", "platform_control", "arm_control", 
 RECORDED = ("clock", "sensor/odom", "sensor/scan", "sensor/joints", "sensor/gripper", "state/**", "perception/**",
             "coord/**", "cmd/**", "truth/**", "telemetry/**", "health/**")
 START_TIMEOUT_S = 60.0
+DEATH_GRACE_S = 5.0  # wall s the run goes on after a service died, so the supervisor's stop is recorded
 
 
 def _endpoint_port(endpoint: str) -> tuple[str, int]:
@@ -75,6 +77,8 @@ class Processes:
         self._logs.append(log)
         proc = subprocess.Popen(argv, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         self.children[name] = proc
+        # which process is which, for a user (or a test) who wants to signal one
+        (self.log_dir / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.children.items()}, indent=1))
         return proc
 
     def dead(self) -> list[tuple[str, int]]:
@@ -234,6 +238,10 @@ def _mission_loop(args, scenario, recorder, procs: Processes, interrupted, wall0
         if dead:
             name, code = dead[0]
             print(f"mobman run: {name} died (exit code {code}); the supervisor stops the robot; ending the run", file=sys.stderr)
+            deadline = time.monotonic() + DEATH_GRACE_S
+            while time.monotonic() < deadline and not interrupted.is_set():
+                progress.show(recorder, len(scenario.tasks))
+                time.sleep(0.05)
             return f"service_died:{name}"
         plan, truth = recorder.last_plan or {}, recorder.last_truth or {}
         progress.show(recorder, len(scenario.tasks))

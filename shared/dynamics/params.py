@@ -79,7 +79,10 @@ class PlatformParams:
     alpha_tar: float = 0.5  # Section III-C: +alpha_tar with a target, -alpha_tar without
     r_gain: float = 3.0  # Eq. 18 gain
     r_limit: float = 1.5  # Eq. 18, >= 1
-    rho_0: float = 1.0 / 0.8  # 1/m, Eq. 19-20: obstacles closer than 0.8 m activate avoidance (mission-tuned)
+    rho_0: float = 1.0 / 1.5  # 1/m, Eq. 19: obstacles closer than 1.5 m give avoidance a positive advantage
+    # Eq. 20 suppresses the target only when obstacles are closer than 0.8 m (the paper uses rho_0
+    # here too; see docs/parameters.md for why the two thresholds are separate).
+    rho_0_suppress: float = 1.0 / 0.8  # 1/m, Eq. 20
     sigma_rho: float = 0.3  # 1/m, Eq. 20
     d_min: float = 1e-3  # m, distances are clamped to this so 1/d (Eq. 21) stays finite
     # Extension: within this of the target Eq. 13 is faded linearly to 0, so pose noise around
@@ -92,8 +95,8 @@ class PlatformParams:
     def __post_init__(self):
         if self.r_limit < 1.0:
             raise ParameterError(f"r_limit must be >= 1 (paper, Eq. 18), got {self.r_limit}")
-        if self.rho_0 <= 0.0 or self.sigma_rho <= 0.0 or self.d_min <= 0.0:
-            raise ParameterError("rho_0, sigma_rho and d_min must be > 0")
+        if self.rho_0 <= 0.0 or self.rho_0_suppress <= 0.0 or self.sigma_rho <= 0.0 or self.d_min <= 0.0:
+            raise ParameterError("rho_0, rho_0_suppress, sigma_rho and d_min must be > 0")
 
 
 @dataclass(frozen=True)

@@ -99,8 +99,13 @@ def obstacle_advantage(rho: float, p: PlatformParams) -> float:
 
 
 def obstacle_target_interaction(rho: float, gamma_tar_obs: float, p: PlatformParams) -> float:
-    """Eq. 20: gamma_obs,tar = 1/2 (1 + tanh((rho - rho_0)/sigma_rho)) (1 - gamma_tar,obs)."""
-    return 0.5 * (1.0 + math.tanh((rho - p.rho_0) / p.sigma_rho)) * (1.0 - gamma_tar_obs)
+    """Eq. 20: gamma_obs,tar = 1/2 (1 + tanh((rho - rho_0)/sigma_rho)) (1 - gamma_tar,obs).
+
+    The threshold here is ``p.rho_0_suppress`` (the paper reuses rho_0 of Eq. 19): the
+    obstacle behaviour comes on at rho_0, the target is suppressed only at the higher
+    density rho_0_suppress, so between the two both act and their fields add (Eq. 8).
+    """
+    return 0.5 * (1.0 + math.tanh((rho - p.rho_0_suppress) / p.sigma_rho)) * (1.0 - gamma_tar_obs)
 
 
 def platform_competition(d_tar: float, d_obs_min: float, rho: float, has_target: bool,

@@ -61,7 +61,9 @@ def test_acquire_then_retract_through_the_simulator(bus, launch, collector):
     sc = load_scenario(DEFAULT_SCENARIO)
     home = np.asarray(sc.robot.arm_home, dtype=float)
     pose = np.asarray(sc.robot.start, dtype=float)  # the platform stays where it starts
-    q_goal = home + np.array([0.3, -0.2, 0.2, 0.3, 0.1, -0.2, 0.1])
+    # a reachable goal: the offsets kept 0.2 rad inside the joint limits (the home has joint 4 near its limit)
+    margin = kinematics.JOINT_LIMITS - 0.2
+    q_goal = np.clip(home + np.array([0.3, -0.2, 0.2, -0.3, 0.1, -0.2, 0.1]), -margin, margin)
     target = base_in_world(pose) @ kinematics.tool_pose(q_goal)
 
     driver = Driver(bus, pose, target)
@@ -120,7 +122,8 @@ def test_realtime_weights_going_silent_ramp_the_arm_to_a_stop(bus, launch, colle
     home = np.asarray(sc.robot.arm_home, dtype=float)
     pose = np.asarray(sc.robot.start, dtype=float)
     # A target far enough that the arm is still moving fast when the weights stop.
-    target = base_in_world(pose) @ kinematics.tool_pose(home + np.array([0.8, -0.5, 0.6, 0.6, 0.4, -0.5, 0.4]))
+    margin = kinematics.JOINT_LIMITS - 0.2
+    target = base_in_world(pose) @ kinematics.tool_pose(np.clip(home + np.array([0.8, -0.5, 0.6, -0.6, 0.4, -0.5, 0.4]), -margin, margin))
     driver = Driver(bus, pose, target)
     bus.subscribe("clock", driver.on_clock)
     bus.subscribe("cmd/arm", collector)

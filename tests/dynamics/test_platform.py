@@ -52,7 +52,7 @@ def test_competition_terms_by_hand():
     assert target_obstacle_interaction(1.0, 0.5, P) == pytest.approx(0.5 * (1 + math.tanh(P.r_gain * (2.0 - P.r_limit))))
     assert obstacle_advantage(2.0, P) == pytest.approx(math.tanh((2.0 - P.rho_0) / P.rho_0))  # Eq. 19
     assert obstacle_target_interaction(2.0, 0.25, P) == pytest.approx(
-        0.5 * (1 + math.tanh((2.0 - P.rho_0) / P.sigma_rho)) * 0.75)  # Eq. 20
+        0.5 * (1 + math.tanh((2.0 - P.rho_0_suppress) / P.sigma_rho)) * 0.75)  # Eq. 20, its own threshold
     assert obstacle_density([0.5, 0.25, 2.0], P) == pytest.approx(4.0)  # Eq. 21
     comp = platform_competition(2.0, 0.5, 2.0, False, P)
     assert comp.alpha[0] == -P.alpha_tar and comp.gamma[0, 0] == comp.gamma[1, 1] == 0.0

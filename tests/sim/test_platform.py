@@ -53,7 +53,10 @@ def test_turning_in_place_follows_the_yaw_rate():
 def test_stale_command_is_treated_as_zero():
     state = pm.PlatformState(0.0, 0.0, 0.0, v=0.5)
     cmd = pm.WheelCommand(1.0, 1.0, stamp=0.0)
-    assert pm.command_target(cmd, robot.COMMAND_TIMEOUT - 1e-6) != (0.0, 0.0)
+    # the bridge's time-out (0.2 s) comes before the RMP's own hold (0.4 s)
+    assert robot.BRIDGE_COMMAND_TIMEOUT < robot.COMMAND_TIMEOUT
+    assert pm.command_target(cmd, robot.BRIDGE_COMMAND_TIMEOUT - 1e-6) != (0.0, 0.0)
+    assert pm.command_target(cmd, robot.BRIDGE_COMMAND_TIMEOUT + 0.01) == (0.0, 0.0)
     assert pm.command_target(cmd, robot.COMMAND_TIMEOUT + 0.05) == (0.0, 0.0)
     new, counts = pm.step_platform(state, cmd, 1.0, 0.05, 0.0, 0.0, pm.PlatformNoise.zero())
     assert new.v < state.v  # braking towards zero, at the acceleration limit
