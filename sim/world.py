@@ -149,8 +149,9 @@ class World:
         """Advance everything by dt (s) under the commands; events of this step go to ``events``."""
         self._take_commands(commands)
         arm_cmd = np.zeros(kinematics.N_JOINTS)
-        # The arm, like the RMP, stops on a command older than COMMAND_TIMEOUT.
-        if self.arm_cmd is not None and self.t - self.arm_cmd[1] <= robot.COMMAND_TIMEOUT:
+        # The arm stops on a command older than the kuka_fri bridge's time-out (it then holds
+        # the position), as the platform does with the segway_rmp bridge's.
+        if self.arm_cmd is not None and self.t - self.arm_cmd[1] <= robot.BRIDGE_COMMAND_TIMEOUT:
             arm_cmd = self.arm_cmd[0]
         self.arm, arm_counts = arm_model.step_arm(self.arm, arm_cmd, dt)
         c = self.counters

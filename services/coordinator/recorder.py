@@ -92,6 +92,8 @@ class RunRecorder:
                 if "t" not in row:
                     continue
                 out.append({c: row.get(c, "" if c == "phase" else math.nan) for c in TIMELINE_COLUMNS} | {k2: v for k2, v in row.items() if k2.startswith("_")})
+                if row.get("phase") == "done":
+                    break  # the mission ends here; ticks until the simulator stops are not part of it
             return out
 
     def task_results(self) -> list[dict]:

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from shared import robot
 from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, build_parser, settings_from_args, setup_logging
 from services.kuka_fri import protocol as p
@@ -26,7 +27,7 @@ log = logging.getLogger(f"mobman.{NAME}")
 
 def add_arguments(parser) -> None:
     parser.add_argument("--bind", default=f"127.0.0.1:{p.DEFAULT_PORT}", help="host:port to receive FRI datagrams on (env MOBMAN_BIND)")
-    parser.add_argument("--cmd-timeout", type=float, default=0.2, help="s after which cmd/arm is stale and the position is held")
+    parser.add_argument("--cmd-timeout", type=float, default=robot.BRIDGE_COMMAND_TIMEOUT, help="s after which cmd/arm is stale and the position is held")
     parser.add_argument("--publish-rate", type=float, default=100.0, help="Hz of sensor/joints")
     parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the UDP thread, 1..99 (0: off; needs CAP_SYS_NICE)")
 

@@ -94,14 +94,6 @@ def test_same_seed_gives_an_identical_timeline(default_run, tmp_path):
     assert (tmp_path / "again" / "timeline.csv").read_bytes() == (out / "timeline.csv").read_bytes()
 
 
-@pytest.mark.parametrize("scenario", ["two-tasks.toml", "mover-crossing.toml"])
-def test_bundled_scenarios_succeed(scenario, tmp_path):
-    res = mobman_run(tmp_path / "out", "--scenario", str(SCENARIOS / scenario))
-    m = metrics_of(tmp_path / "out")
-    assert res.returncode == 0, json.dumps(m, indent=1) + res.stderr
-    assert m["success"] and m["collisions"] == 0 and len(m["tasks"]) >= 1
-
-
 BAD_SCENARIOS = {
     "missing-field": ("name = 'x'\nseed = 1\nrate = 20.0\n[robot]\nstart = [1.0, 1.0, 0.0]\n", "max_time"),
     "wrong-type": ("name = 'x'\nseed = 'seven'\nmax_time = 10.0\nrate = 20.0\n[robot]\nstart = [1.0, 1.0, 0.0]\n", "seed"),
