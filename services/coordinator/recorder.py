@@ -172,7 +172,6 @@ class RunRecorder:
 
         out.mkdir(parents=True, exist_ok=True)
         metrics = self.metrics(wall_time_s, ended_by)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         rows = self.timeline()
         with open(out / "timeline.csv", "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=TIMELINE_COLUMNS, extrasaction="ignore")
@@ -185,6 +184,10 @@ class RunRecorder:
             picks = [self.scenario.object(t.pick).position[:2] for t in self.scenario.tasks]
             places = [t.place[:2] for t in self.scenario.tasks]
             figures.plot_trajectory(self.scenario, clean, picks, places, out / "trajectory.png")
+        # metrics.json last, and atomically: whoever sees it can rely on every other output
+        tmp = out / ".metrics.json.tmp"
+        tmp.write_text(json.dumps(metrics, indent=2) + "\n")
+        tmp.replace(out / "metrics.json")
         return metrics
 
 
