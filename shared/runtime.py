@@ -523,3 +523,24 @@ def main_for(service_cls: type[Service], argv: list[str] | None = None) -> int:
     with Node(settings, health_extra=service.health_extra, announce=False) as node:
         ServiceRunner(service, node).run()
     return service.exit_code
+
+
+def bridge_main(name: str, add_arguments, device_settings, run, argv: list[str] | None = None,
+                description: str | None = None) -> int:
+    """Entry point of a hardware bridge: runtime and device settings, then ``run(settings, device)``.
+
+    ``device_settings(args)`` builds the device's typed settings (raising
+    SettingsError on a bad value); ``run`` drives the device loop on a Node
+    until SIGINT/SIGTERM. Exit code 0 after a clean stop, 2 for bad settings.
+    """
+    parser = build_parser(name, add_arguments, description)
+    try:
+        args = parser.parse_args(argv)
+        settings = settings_from_args(name, args)
+        device = device_settings(args)
+    except SettingsError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
+    setup_logging(name, settings.log_level)
+    run(settings, device)
+    return 0

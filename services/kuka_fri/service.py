@@ -9,7 +9,6 @@ is answered at once from the UDP thread (joint-position commanding, integrating
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 import time
 
@@ -17,7 +16,7 @@ import numpy as np
 
 from shared import robot
 from shared.exceptions import MessageError, SettingsError
-from shared.runtime import Node, build_parser, settings_from_args, setup_logging
+from shared.runtime import Node, bridge_main
 from services.kuka_fri import protocol as p
 from services.kuka_fri.bridge import FriBridge, FriSettings
 
@@ -77,14 +76,4 @@ def run(settings, device: FriSettings) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser(NAME, add_arguments, __doc__)
-    try:
-        args = parser.parse_args(argv)
-        settings = settings_from_args(NAME, args)
-        device = device_settings(args)
-    except SettingsError as exc:
-        print(f"{NAME}: {exc}", file=sys.stderr)
-        return 2
-    setup_logging(NAME, settings.log_level)
-    run(settings, device)
-    return 0
+    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)

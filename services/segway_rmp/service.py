@@ -9,13 +9,12 @@ the Zenoh callback only stores the latest command.
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 import time
 
 from shared import robot
 from shared.exceptions import MessageError, SettingsError
-from shared.runtime import Node, build_parser, settings_from_args, setup_logging
+from shared.runtime import Node, bridge_main
 from services.segway_rmp import protocol as p
 from services.segway_rmp.bridge import RmpBridge, RmpSettings
 
@@ -71,14 +70,4 @@ def run(settings, device: RmpSettings) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser(NAME, add_arguments, __doc__)
-    try:
-        args = parser.parse_args(argv)
-        settings = settings_from_args(NAME, args)
-        device = device_settings(args)
-    except SettingsError as exc:
-        print(f"{NAME}: {exc}", file=sys.stderr)
-        return 2
-    setup_logging(NAME, settings.log_level)
-    run(settings, device)
-    return 0
+    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)

@@ -9,12 +9,11 @@ serial loop runs in its own thread; nothing blocks the Zenoh side.
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 import time
 
 from shared.exceptions import MessageError, SettingsError
-from shared.runtime import Node, build_parser, settings_from_args, setup_logging
+from shared.runtime import Node, bridge_main
 from services.sick_lms.bridge import LmsBridge, LmsSettings
 
 NAME = "sick_lms"
@@ -58,14 +57,4 @@ def run(settings, device: LmsSettings) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser(NAME, add_arguments, __doc__)
-    try:
-        args = parser.parse_args(argv)
-        settings = settings_from_args(NAME, args)
-        device = device_settings(args)
-    except SettingsError as exc:
-        print(f"{NAME}: {exc}", file=sys.stderr)
-        return 2
-    setup_logging(NAME, settings.log_level)
-    run(settings, device)
-    return 0
+    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)
