@@ -120,7 +120,7 @@ class Progress:
 
     def show(self, rec, n_tasks: int, force: bool = False) -> None:
         now = time.monotonic()
-        if self.quiet or (not force and now - self.last < 1.0):
+        if self.quiet or rec.last_truth is None or (not force and now - self.last < 1.0):
             return
         self.last = now
         plan, truth = rec.last_plan or {}, rec.last_truth or {}
