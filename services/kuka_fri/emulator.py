@@ -15,7 +15,6 @@ Prints ``READY <host:port>`` (its own address), then reads commands on stdin:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import select
 import socket
@@ -31,6 +30,7 @@ from shared import robot
 from services.kuka_fri import protocol as p
 from services.kuka_fri.exceptions import BadDatagram
 from services.kuka_fri.protocol import parse_host_port
+from shared.emulation import ThreadedEmulator, serve_fault_commands
 
 MON_CYCLES = 500  # cycles in MON before the emulated KRL program calls friStart (CMD)
 
@@ -44,7 +44,7 @@ class Faults:
     stopped: bool = False
 
 
-class KrcEmulator:
+class KrcEmulator(ThreadedEmulator):
     """The controller side. ``start()`` runs the cycle thread; ``inject(cmd)`` applies faults."""
 
     def __init__(self, remote: tuple[str, int], cycle: float = 0.001, bind: tuple[str, int] = ("127.0.0.1", 0),
@@ -115,23 +115,11 @@ class KrcEmulator:
                 "state": self.state.name, "q_msr": self.q_msr.tolist(), "rt_priority": self.rt_priority,
             }
 
-    def start(self) -> "KrcEmulator":
-        self._thread = threading.Thread(target=self._run, name="krc-emulator", daemon=True)
-        self._thread.start()
-        return self
+    thread_name = "krc-emulator"
 
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _release(self) -> None:
         self.sock.close()
 
-    def __enter__(self) -> "KrcEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # --- cycle ---
     def _measurement(self, now: float) -> bytes:
@@ -230,20 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the cycle thread (0: off)")
     args = parser.parse_args(argv)
     with KrcEmulator(parse_host_port(args.remote), args.cycle, parse_host_port(args.bind), args.mon_cycles, args.rt_priority) as emu:
-        print(f"READY {emu.address[0]}:{emu.address[1]}", flush=True)
-        for line in sys.stdin:
-            line = line.strip()
-            if line == "quit":
-                break
-            if line == "stats":
-                print(json.dumps(emu.stats()), flush=True)
-                continue
-            try:
-                emu.inject(line)
-                print(f"OK {line}", flush=True)
-            except (ValueError, KeyError, IndexError) as exc:
-                print(f"ERR {exc}", flush=True)
-    return 0
+        return serve_fault_commands(emu, f"{emu.address[0]}:{emu.address[1]}", errors=(ValueError, KeyError, IndexError))
 
 
 if __name__ == "__main__":

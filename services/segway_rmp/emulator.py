@@ -18,7 +18,6 @@ Run as its own process: ``python -m services.segway_rmp.emulator``. Prints
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import select
@@ -35,6 +34,7 @@ import numpy as np
 from shared import robot
 from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
+from shared.emulation import ThreadedEmulator, serve_fault_commands
 
 CYCLE_S = 0.01  # the RMP sends its burst every 10 ms
 RAMP_DECEL = 2.0  # m/s^2 and rad/s^2 of the ramp to zero after a stale command (emulator choice)
@@ -193,7 +193,7 @@ class RmpModel:
         ]
 
 
-class RmpEmulator:
+class RmpEmulator(ThreadedEmulator):
     """The model on a transport, in a thread at 100 Hz. ``inject(cmd)`` applies faults."""
 
     def __init__(self, transport, turn_scale: str = "deg7.8") -> None:
@@ -243,23 +243,11 @@ class RmpEmulator:
             "cmd_v_counts": self.model.cmd_v_counts, "cmd_turn_counts": self.model.cmd_turn_counts,
         }
 
-    def start(self) -> "RmpEmulator":
-        self._thread = threading.Thread(target=self._run, name="rmp-emulator", daemon=True)
-        self._thread.start()
-        return self
+    thread_name = "rmp-emulator"
 
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _release(self) -> None:
         self.transport.close()
 
-    def __enter__(self) -> "RmpEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def _run(self) -> None:
         next_t = time.monotonic()
@@ -313,20 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--turn-scale", choices=sorted(p.TURN_SCALES), default="deg7.8")
     args = parser.parse_args(argv)
     with RmpEmulator(SlcanPtyTransport(), args.turn_scale) as emu:
-        print(f"READY {emu.path}", flush=True)
-        for line in sys.stdin:
-            line = line.strip()
-            if line == "quit":
-                break
-            if line == "stats":
-                print(json.dumps(emu.stats()), flush=True)
-                continue
-            try:
-                emu.inject(line)
-                print(f"OK {line}", flush=True)
-            except ValueError as exc:
-                print(f"ERR {exc}", flush=True)
-    return 0
+        return serve_fault_commands(emu, emu.path)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.sick_lms import protocol as p
+from shared.emulation import ThreadedEmulator, serve_fault_commands
 
 MIRROR_HZ = {1.0: 75.0, 0.5: 32.0, 0.25: 32.0}  # scans/s the mirror allows per resolution
 PACE_CHUNK = 32  # bytes written between pacing sleeps: small enough to keep gaps << 35 ms
@@ -144,7 +145,7 @@ class LmsDevice:
         return 1.0 / MIRROR_HZ[self.state.resolution_deg]
 
 
-class LmsEmulator:
+class LmsEmulator(ThreadedEmulator):
     """A ``LmsDevice`` on a pty master, paced to its baud, streaming when asked. Runs a thread."""
 
     def __init__(self) -> None:
@@ -184,16 +185,9 @@ class LmsEmulator:
             else:
                 raise ValueError(f"unknown fault command {command!r}")
 
-    def start(self) -> "LmsEmulator":
-        self._thread = threading.Thread(target=self._run, name="lms-emulator", daemon=True)
-        self._thread.start()
-        return self
+    thread_name = "lms-emulator"
 
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _release(self) -> None:
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)
@@ -201,11 +195,6 @@ class LmsEmulator:
                 pass
         self._master = self._slave = -1
 
-    def __enter__(self) -> "LmsEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # --- line ---
     def _send(self, telegram: bytes, ack: bool) -> None:
@@ -298,17 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="SICK LMS291 emulator on a pty")
     parser.parse_args(argv)
     with LmsEmulator() as emu:
-        print(f"READY {emu.path}", flush=True)
-        for line in sys.stdin:
-            line = line.strip()
-            if line == "quit":
-                break
-            try:
-                emu.inject(line)
-                print(f"OK {line}", flush=True)
-            except ValueError as exc:
-                print(f"ERR {exc}", flush=True)
-    return 0
+        return serve_fault_commands(emu, emu.path)
 
 
 if __name__ == "__main__":
