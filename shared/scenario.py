@@ -22,6 +22,7 @@ import numpy as np
 
 from shared import robot
 from shared.geometry import point_segment_distance
+from shared.exceptions import MobmanError
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
 
@@ -56,8 +57,11 @@ def reachable_tool_height_band() -> tuple[float, float]:
     return shoulder_z - half, shoulder_z + half
 
 
-class ScenarioError(ValueError):
-    """A scenario file that cannot be used: which file, which field, what is wrong."""
+class ScenarioError(MobmanError, ValueError):
+    """A scenario file that cannot be used: which file, which field, what is wrong.
+
+    A MobmanError, so every service refuses to start on it with exit code 2 (runtime.main_for).
+    """
 
     def __init__(self, file: str | Path, field: str, message: str):
         self.file = str(file)

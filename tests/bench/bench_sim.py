@@ -15,7 +15,6 @@ import argparse
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -33,6 +32,7 @@ from shared.scenario import DEFAULT_SCENARIO, load_scenario  # noqa: E402
 from sim import sensors  # noqa: E402
 from sim.camera import render_camera  # noqa: E402
 from sim.world import Commands, World  # noqa: E402
+from tests.conftest import free_port, wait_port  # noqa: E402
 
 
 def stats(name: str, seconds: list[float]) -> None:
@@ -68,22 +68,6 @@ def bench_step(steps: int) -> None:
     stats("  World.step (physics, gripper, collisions)", physics)
     stats("  sensors + truth + encoding (camera incl.)", sensing)
     stats("  total per tick", total)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_port(port: int, timeout: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"router not listening on {port}")
 
 
 def bench_lockstep(endpoint: str, ticks: int, camera_every: int) -> None:

@@ -97,13 +97,27 @@ def test_marker_never_seen_is_retried_then_the_task_fails(scenario):
     assert mis.records[0].failed == "marker never seen" and mis.records[0].retries == m.MAX_RETRIES + 1
 
 
-def test_a_grasp_that_does_not_hold_is_retried(scenario):
-    mis = Mission(scenario)
+def grasped_and_closing(mis):
+    """Drive a new mission through approach, servo and reach; returns the reach target (phase close at t = 2.0)."""
     pre = mis.update(obs(0.0, np.eye(4))).tool_target
     mis.update(obs(1.0, pre, visible=True))
     mis.update(obs(1.1, pre, visible=True, aligned=True))
     reach = mis.update(obs(1.7, pre, visible=True, aligned=True)).tool_target
     mis.update(obs(2.0, reach))
+    return reach
+
+
+def in_transport(mis):
+    """Drive a new mission up to transport with the bottle held; returns (lift target, place target) at t = 2.2."""
+    reach = grasped_and_closing(mis)
+    lift = mis.update(obs(2.1, reach, holding="bottle")).tool_target
+    place = mis.update(obs(2.2, lift, holding="bottle")).tool_target
+    return lift, place
+
+
+def test_a_grasp_that_does_not_hold_is_retried(scenario):
+    mis = Mission(scenario)
+    reach = grasped_and_closing(mis)
     assert mis.phase == "close"
     plan = mis.update(obs(2.0 + m.CLOSE_TIMEOUT_S + 0.1, reach, holding=None, opening=0.0))
     assert plan.phase == "approach" and not plan.gripper_close and mis.records[0].retries == 1
@@ -117,13 +131,7 @@ def test_the_arm_must_be_acquiring_before_the_servo_starts(scenario):
 
 def test_dropping_the_object_in_transport_fails_the_task(scenario):
     mis = Mission(scenario)
-    pre = mis.update(obs(0.0, np.eye(4))).tool_target
-    mis.update(obs(1.0, pre, visible=True))
-    mis.update(obs(1.1, pre, visible=True, aligned=True))
-    reach = mis.update(obs(1.7, pre, visible=True, aligned=True)).tool_target
-    mis.update(obs(2.0, reach))
-    lift = mis.update(obs(2.1, reach, holding="bottle")).tool_target
-    mis.update(obs(2.2, lift, holding="bottle"))
+    lift, _ = in_transport(mis)
     assert mis.phase == "transport"
     mis.update(obs(3.0, lift, holding=None))
     assert mis.finished and mis.records[0].failed == "object dropped during transport"
@@ -131,13 +139,7 @@ def test_dropping_the_object_in_transport_fails_the_task(scenario):
 
 def test_release_when_the_arm_settles_just_outside_the_tight_tolerance(scenario):
     mis = Mission(scenario)
-    pre = mis.update(obs(0.0, np.eye(4))).tool_target
-    mis.update(obs(1.0, pre, visible=True))
-    mis.update(obs(1.1, pre, visible=True, aligned=True))
-    reach = mis.update(obs(1.7, pre, visible=True, aligned=True)).tool_target
-    mis.update(obs(2.0, reach))
-    lift = mis.update(obs(2.1, reach, holding="bottle")).tool_target
-    place = mis.update(obs(2.2, lift, holding="bottle")).tool_target
+    _, place = in_transport(mis)
     near = place.copy()
     near[2, 3] += 0.025  # 2.5 cm above: outside PLACE_TOL, inside PLACE_SETTLED_TOL
     t = 3.0
