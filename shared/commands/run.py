@@ -78,7 +78,10 @@ class Processes:
         proc = subprocess.Popen(argv, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         self.children[name] = proc
         # which process is which, for a user (or a test) who wants to signal one
-        (self.log_dir / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.children.items()}, indent=1))
+        # written whole then renamed, so a reader never sees a half-written file
+        tmp = self.log_dir / "pids.json.tmp"
+        tmp.write_text(json.dumps({n: p.pid for n, p in self.children.items()}, indent=1))
+        os.replace(tmp, self.log_dir / "pids.json")
         return proc
 
     def dead(self) -> list[tuple[str, int]]:
