@@ -85,7 +85,9 @@ def step_gripper(state: GripperState, close: bool, dt: float, T_world_tool: np.n
     opening = min(state.opening + travel, robot.GRIPPER_MAX_OPENING)
     if state.holding is not None:
         held_radius = objects[state.holding].radius if state.holding in objects else 0.0
-        if opening > 2.0 * held_radius + RELEASE_MARGIN:
+        # Fully open always lets go: an object within RELEASE_MARGIN of the stroke (the scenario
+        # allows 2 r up to GRIPPER_MAX_OPENING) would otherwise never come free.
+        if opening > 2.0 * held_radius + RELEASE_MARGIN or opening >= robot.GRIPPER_MAX_OPENING:
             return GripperState(opening, None, None), "release"
         return GripperState(opening, state.holding, state.held_offset), None
     return GripperState(opening, None, None), None

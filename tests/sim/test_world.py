@@ -117,6 +117,20 @@ def test_release_over_a_table_rests_on_its_top():
     assert w.objects["bottle"][2] == 0.5
 
 
+def test_an_object_as_wide_as_the_stroke_is_released_when_fully_open():
+    data = base_dict()
+    w0 = _object_at_home_tool(data)
+    data["objects"][0]["position"] = [float(v) for v in w0.objects["bottle"]]
+    data["objects"][0]["radius"] = robot.GRIPPER_MAX_OPENING / 2.0 - 0.0005  # 1 mm narrower than the stroke
+    w = World.from_scenario(build(data))
+    w.step(Commands(close=True), DT)
+    assert w.gripper.holding == "bottle"
+    for _ in range(3):
+        w.step(Commands(close=False), DT)
+    assert w.gripper.holding is None and w.gripper.opening == robot.GRIPPER_MAX_OPENING
+    assert [e["kind"] for e in w.drain_events()].count("release") == 1
+
+
 def test_closing_on_nothing_closes_fully_without_a_grasp():
     w = world_of()
     for _ in range(20):
