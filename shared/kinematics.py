@@ -50,6 +50,7 @@ _B[:, 3, 3] = 1.0
 _RZ_TEMPLATE = np.zeros((N_JOINTS, 4, 4))
 _RZ_TEMPLATE[:, 2, 2] = 1.0
 _RZ_TEMPLATE[:, 3, 3] = 1.0
+_EYE4 = np.eye(4)
 
 
 def joint_frames(q) -> np.ndarray:
@@ -67,11 +68,10 @@ def joint_frames(q) -> np.ndarray:
     rz[:, 1, 1] = cq
     A = rz @ _B  # (7, 4, 4): Rz(q) Tz(d) Rx(alpha), a = 0
     frames = np.empty((N_JOINTS + 2, 4, 4))
-    frames[0] = np.eye(4)
+    frames[0] = _EYE4
     frames[1] = T = A[0]
     for i in range(1, N_JOINTS):
-        T = T @ A[i]
-        frames[i + 1] = T
+        T = np.matmul(T, A[i], out=frames[i + 1])  # frame i+1 = frame i · A_i, written in place
     frames[N_JOINTS + 1] = T
     frames[N_JOINTS + 1, :3, 3] += robot.TOOL_OFFSET * T[:3, 2]
     return frames
