@@ -40,17 +40,24 @@ def transform(R: np.ndarray | None = None, p=None) -> np.ndarray:
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a homogeneous transform, without a general matrix inverse."""
     R = T[:3, :3]
-    out = np.eye(4)
+    out = np.zeros((4, 4))
     out[:3, :3] = R.T
     out[:3, 3] = -R.T @ T[:3, 3]
+    out[3, 3] = 1.0
     return out
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:
     """Axis-angle vector (3) of a rotation matrix: R = exp([w]x), |w| <= pi."""
-    cos_angle = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    # Plain floats: for one 3x3 matrix numpy's per-call overhead is most of the cost.
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    cos_angle = (r00 + r11 + r22 - 1.0) / 2.0
+    if cos_angle > 1.0:  # clip to [-1, 1] (a NaN stays NaN)
+        cos_angle = 1.0
+    elif cos_angle < -1.0:
+        cos_angle = -1.0
     angle = math.acos(cos_angle)
-    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    skew = np.array([r21 - r12, r02 - r20, r10 - r01])
     if angle < 1e-9:
         return 0.5 * skew
     if math.pi - angle < 1e-6:
