@@ -48,8 +48,9 @@ def _as_lists(w, alpha, gamma, tau):
             f"competition expects w (n,), alpha (n,), gamma (n, n); got {w.shape}, {alpha.shape}, {gamma.shape}"
         )
     w, alpha, gamma = w.tolist(), alpha.tolist(), gamma.tolist()
-    tau = [float(tau)] * n if np.ndim(tau) == 0 else np.asarray(tau, dtype=float).reshape(n).tolist()
-    if not all(math.isfinite(x) for x in (*w, *alpha, *(g for row in gamma for g in row))):
+    tau = [float(tau)] * n if isinstance(tau, float) or np.ndim(tau) == 0 else np.asarray(tau, dtype=float).reshape(n).tolist()
+    isfinite = math.isfinite
+    if not (all(map(isfinite, w)) and all(map(isfinite, alpha)) and all(isfinite(g) for row in gamma for g in row)):
         raise DynamicsError("competition inputs must be finite (w, alpha, gamma)")
     if not all(math.isfinite(t) and t > 0.0 for t in tau):
         raise DynamicsError(f"tau must be finite and > 0, got {tau}")
