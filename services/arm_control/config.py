@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from services.arm_control.exceptions import ArmConfigError
 from services.arm_control.obstacles import WorldObstacles, no_obstacles
-from shared import robot
+from shared import kinematics, robot
 from shared.dynamics import ToolParams
 from shared.ik import SOLVERS, IKParams
 
@@ -89,3 +90,22 @@ class ArmConfig:
             raise ArmConfigError(f"ik_solver {self.ik_solver!r}: expected one of {sorted(SOLVERS)}")
         if not (0.0 <= self.link_weight < np.inf and 0.0 <= self.w_floor < 1.0):
             raise ArmConfigError(f"link_weight must be >= 0 and w_floor in [0, 1), got {self.link_weight}, {self.w_floor}")
+
+    # Constants the tick needs, computed on first use and kept (the config is frozen).
+
+    @functools.cached_property
+    def point_weights(self) -> np.ndarray:
+        """(1 + L, 9) weights that average frame origins (``kinematics.joint_frames``) into the
+        points checked against obstacles: row 0 the tool centre point, then the link points."""
+        M = np.zeros((1 + len(self.link_points), kinematics.N_JOINTS + 2))
+        M[0, kinematics.N_JOINTS + 1] = 1.0
+        for i, point in enumerate(self.link_points, start=1):
+            M[i, list(point.frames)] = 1.0 / len(point.frames)
+        return M
+
+    @functools.cached_property
+    def point_reach2(self) -> np.ndarray:
+        """(1 + L,) squared distance within which a solid counts for each of those points:
+        ``obstacle_cutoff`` for the tool, ``link_activation`` + radius for a link point."""
+        reach = [self.obstacle_cutoff] + [self.link_activation + p.radius for p in self.link_points]
+        return np.square(np.array(reach))

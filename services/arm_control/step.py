@@ -16,7 +16,6 @@ Order of a tick (docs/arm.md):
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -154,26 +153,13 @@ def _servo_target(T_cur: np.ndarray, twist_tool: np.ndarray, hold: np.ndarray, k
     return T
 
 
-@functools.lru_cache(maxsize=8)
-def _link_point_matrix(link_points) -> np.ndarray:
-    """(L, 9) weights that average frame origins into the link points (one matrix product a tick)."""
-    M = np.zeros((len(link_points), kinematics.N_JOINTS + 2))
-    for i, point in enumerate(link_points):
-        M[i, list(point.frames)] = 1.0 / len(point.frames)
-    return M
-
-
-@functools.lru_cache(maxsize=8)
-def _link_reach2(link_points, activation: float) -> np.ndarray:
-    """Squared distance within which a solid can activate each link point's task."""
-    return np.square(activation + np.array([p.radius for p in link_points]))
-
-
 def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, config: ArmConfig) -> tuple[list[PointTask], float]:
     """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m]."""
     tasks = []
     least = math.inf
     for point, p_base, n in zip(config.link_points, positions, n_by_point):
+        if not len(n):
+            continue  # no solid near this point (the common case)
         dist = np.sqrt(np.einsum("ki,ki->k", n, n))
         clearance = dist - point.radius
         if clearance.size:
@@ -209,44 +195,45 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
 
     q = np.asarray(inputs.q, dtype=float)
     qd_prev = state.qd_cmd
-    if not state.started or np.max(np.abs(inputs.qd - qd_prev)) > config.resync_threshold:
+    if not state.started or np.abs(inputs.qd - qd_prev).max() > config.resync_threshold:
         qd_prev = np.clip(np.asarray(inputs.qd, dtype=float), -config.ik.velocity_limits, config.ik.velocity_limits)
 
-    frames, J = kinematics.frames_and_jacobian(q)
+    frames, J = kinematics.frames_and_jacobian(q)  # the one forward-kinematics pass of the tick
     T_cur = frames[_N_TOOL]
     nu_cur = J @ qd_prev
 
     # Obstacles and target need the platform pose; without it the arm holds (no target, no obstacles).
-    n_tool = np.zeros((0, 3))
-    n_links = [np.zeros((0, 3)) for _ in config.link_points]
     T_des, has_target, mode = T_cur, False, "hold"
     hold_rotation = None
-    link_points = _link_point_matrix(config.link_points) @ frames[:, :3, 3]  # (L, 3) base frame
-    if inputs.pose is not None:
+    points = config.point_weights @ frames[:, :3, 3]  # (1 + L, 3) base frame: the tool, then the link points
+    link_points = points[1:]
+    if inputs.pose is None:
+        n_tool, dist2_tool = np.zeros((0, 3)), np.zeros(0)
+        n_links = [n_tool] * len(config.link_points)
+    else:
         world_T_base = base_in_world(inputs.pose)
-        base_T_world = invert(world_T_base)
         R_wb = world_T_base[:3, :3]
-        points = np.vstack([T_cur[:3, 3], link_points])
         n_world = obstacle_vectors(points @ R_wb.T + world_T_base[:3, 3], config.obstacles)  # (P, K, 3)
         n_base = n_world @ R_wb  # vectors: rotate only (Rᵀ n for each row)
         dist2 = (n_base * n_base).sum(axis=2)  # (P, K)
         # Far solids add nothing to Eq. 25-29 or to the link tasks: keep the near ones only.
-        n_tool = n_base[0][dist2[0] < config.obstacle_cutoff ** 2]
-        reach2 = _link_reach2(config.link_points, config.link_activation)
-        n_links = [n_base[i + 1][dist2[i + 1] < reach2[i]] for i in range(len(config.link_points))]
+        near = dist2 < config.point_reach2[:, None]
+        n_tool, dist2_tool = n_base[0][near[0]], dist2[0][near[0]]
+        n_links = [n_base[i][near[i]] for i in range(1, len(points))]
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
             T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
             has_target, mode = True, "servo"
         elif inputs.tool_target is not None:
-            T_des = base_T_world @ np.asarray(inputs.tool_target, dtype=float)
+            T_des = invert(world_T_base) @ np.asarray(inputs.tool_target, dtype=float)
             has_target, mode = True, "acquire"
 
     try:
         tool = tool_step(nu_cur, state.w_tool, T_cur, T_des, has_target, n_tool, dt, config.tool, rng)
     except DynamicsError:
         return _stop(state, inputs, config, "tool_dynamics_error", "nan_stops")
-    w_tool = np.where(np.abs(tool.w) < config.w_floor, np.where(tool.w < 0.0, -config.w_floor, config.w_floor), tool.w)
+    floor = config.w_floor
+    w_tool = np.array([w if abs(w) >= floor else (-floor if w < 0.0 else floor) for w in tool.w.tolist()])
 
     link_tasks, link_clearance = _link_tasks(frames, link_points, n_links, config)
     ik_failures = state.ik_failures
@@ -264,36 +251,38 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     qd_ret = retract_velocity(q, config.q_home, config.tool.lambda_retract, config.tool.qd_max)
     qd = fuse_joint_velocities(inputs.w_acquisition, qd_acq, inputs.w_retract, qd_ret)  # Eq. 2
     qd = np.minimum(np.maximum(qd, box[0]), box[1])
-    if not np.all(np.isfinite(qd)):
+    if not np.isfinite(qd).all():
         return _stop(replace(state, ik_failures=ik_failures), inputs, config, "non_finite_command", "nan_stops")
 
-    new_state = replace(state, qd_cmd=qd, w_tool=w_tool, hold_rotation=hold_rotation, started=True, ik_failures=ik_failures)
-    dist_tool = np.sqrt(np.einsum("ki,ki->k", n_tool, n_tool))
+    new_state = ArmState(qd_cmd=qd, w_tool=w_tool, hold_rotation=hold_rotation, started=True, ik_failures=ik_failures,
+                         nan_stops=state.nan_stops, stale_stops=state.stale_stops)  # cheaper than dataclasses.replace
     # Rotation angle from the trace (cheaper than the full log, same number).
     cos_err = (float(np.einsum("ij,ij->", T_des[:3, :3], T_cur[:3, :3])) - 1.0) / 2.0
     rot_err = math.acos(max(-1.0, min(1.0, cos_err))) if has_target else 0.0
+    w_tar, w_obs = tool.w.tolist()
+    dq_home = config.q_home - q
     tele = {
         "mode": mode,
         "reason": "",
-        "w_tar": float(tool.w[0]),
-        "w_obs": float(tool.w[1]),
+        "w_tar": w_tar,
+        "w_obs": w_obs,
         "alpha_tar": float(tool.alpha[0]),
         "alpha_obs": float(tool.alpha[1]),
         "gamma_tar_obs": float(tool.gamma[0, 1]),
         "gamma_obs_tar": float(tool.gamma[1, 0]),
         "rho": float(tool.rho),
-        "tool_obstacles": int(len(n_tool)),
+        "tool_obstacles": len(n_tool),
         "ik_failures": ik_failures,
         "nan_stops": state.nan_stops,
         "stale_stops": state.stale_stops,
-        "qd_norm": float(np.linalg.norm(qd)),
-        "retract_distance": float(np.linalg.norm(config.q_home - q)),
+        "qd_norm": math.sqrt(float(qd @ qd)),
+        "retract_distance": math.sqrt(float(dq_home @ dq_home)),
     }
     if has_target and math.isfinite(tool.d_tar):
         tele["d_tar"] = float(tool.d_tar)
         tele["rot_err"] = rot_err
-    if dist_tool.size:
-        tele["tool_clearance"] = float(dist_tool.min())
+    if len(dist2_tool):
+        tele["tool_clearance"] = math.sqrt(float(dist2_tool.min()))
     if math.isfinite(link_clearance):
         tele["link_clearance"] = link_clearance
     return new_state, ArmOutputs(qd, mode, "", tele)
