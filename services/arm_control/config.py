@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.arm_control.exceptions import ArmConfigError
-from services.arm_control.obstacles import WorldObstacles, no_obstacles
+from services.arm_control.obstacles import PreparedObstacles, WorldObstacles, no_obstacles, prepare_obstacles
 from shared import kinematics, robot
 from shared.dynamics import ToolParams
 from shared.ik import SOLVERS, IKParams
@@ -92,6 +92,11 @@ class ArmConfig:
             raise ArmConfigError(f"link_weight must be >= 0 and w_floor in [0, 1), got {self.link_weight}, {self.w_floor}")
 
     # Constants the tick needs, computed on first use and kept (the config is frozen).
+
+    @functools.cached_property
+    def solids(self) -> PreparedObstacles:
+        """``obstacles`` prepared for ``obstacle_vectors``."""
+        return prepare_obstacles(self.obstacles)
 
     @functools.cached_property
     def point_weights(self) -> np.ndarray:

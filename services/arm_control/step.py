@@ -110,9 +110,12 @@ def ramp_to_stop(qd: np.ndarray, dt: float, accel: np.ndarray) -> np.ndarray:
     return np.sign(qd) * np.maximum(np.abs(qd) - step, 0.0)
 
 
+_ARM_BASE_IN_PLATFORM = robot.arm_base_in_platform()  # fixed mount
+
+
 def base_in_world(pose: np.ndarray) -> np.ndarray:
     """Arm base (4, 4) in the world for a platform pose [x, y, theta]."""
-    return robot.platform_to_world(float(pose[0]), float(pose[1]), float(pose[2])) @ robot.arm_base_in_platform()
+    return robot.platform_to_world(float(pose[0]), float(pose[1]), float(pose[2])) @ _ARM_BASE_IN_PLATFORM
 
 
 def _finite(*values) -> bool:
@@ -213,7 +216,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     else:
         world_T_base = base_in_world(inputs.pose)
         R_wb = world_T_base[:3, :3]
-        n_world = obstacle_vectors(points @ R_wb.T + world_T_base[:3, 3], config.obstacles)  # (P, K, 3)
+        n_world = obstacle_vectors(points @ R_wb.T + world_T_base[:3, 3], config.solids)  # (P, K, 3)
         n_base = n_world @ R_wb  # vectors: rotate only (Rᵀ n for each row)
         dist2 = (n_base * n_base).sum(axis=2)  # (P, K)
         # Far solids add nothing to Eq. 25-29 or to the link tasks: keep the near ones only.
