@@ -39,7 +39,8 @@ def braking_velocity_bound(distance: np.ndarray, accel: np.ndarray, h: float) ->
     half_ah = 0.5 * h * accel
     v0 = distance / (h * k0) + half_ah * (k0 - 1.0)
     v1 = distance / (h * (k0 + 1.0)) + half_ah * k0
-    return np.where(distance > 0.0, np.minimum(v0, v1), distance / h)
+    # distance <= 0 gives k0 = 1, so v0 = distance/h exactly, and v1 = distance/(2h) + a h/2 is larger.
+    return np.minimum(v0, v1)
 
 
 def velocity_box(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -77,7 +78,7 @@ def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams, point_tasks=()) ->
     qd_prev = _as_finite("qd_prev", qd_prev, (7,))
     J = _as_finite("J", J, (6, 7))
     xdot = _as_finite("xdot", xdot, (6,))
-    if not (np.isfinite(h) and h > 0.0):
+    if not (math.isfinite(h) and h > 0.0):
         raise IKInputError(f"h must be finite and > 0, got {h}")
 
     JtW = J.T * np.square(params.task_weights)
@@ -111,10 +112,7 @@ def nullspace_projector(J: np.ndarray, eps: float = 1e-6) -> np.ndarray:
     _, X, info = lapack.dposv(JJt, J)
     if info != 0:  # cannot happen for eps > 0 and finite J; fall back rather than fail the tick
         X = np.linalg.lstsq(JJt, J, rcond=None)[0]
-    N = J.T @ X
-    N *= -1.0
-    N.flat[:: J.shape[1] + 1] += 1.0
-    return N
+    return np.eye(J.shape[1]) - J.T @ X
 
 
 def objective(problem: IKProblem, qd: np.ndarray) -> float:

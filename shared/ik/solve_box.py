@@ -36,19 +36,20 @@ def _pdas(H, c, lower, upper, pinned, x):
     One 7×7 solve per iteration and usually 2-3 iterations, but it can cycle
     when H is far from an M-matrix, hence the bounded loop and the fallback.
     """
-    g = np.zeros_like(c)  # x is the unconstrained optimum on entry
-    act_lo = (x - g <= lower) | pinned
-    act_up = (x - g >= upper) & ~act_lo
+    # x is the unconstrained optimum on entry, where the gradient g is zero.
+    act_lo = (x <= lower) | pinned
+    act_up = (x >= upper) & ~act_lo
     for _ in range(_PDAS_ITERATIONS):
         x = np.where(act_lo, lower, np.where(act_up, upper, 0.0))
         free = ~(act_lo | act_up)
         if free.any():
-            rhs = -(c[free] + H[free] @ x)  # x is zero on the free joints here
-            x[free] = spd_solve(H[np.ix_(free, free)], rhs)
+            H_free = H[free]
+            rhs = -(c[free] + H_free @ x)  # x is zero on the free joints here
+            x[free] = spd_solve(H_free[:, free], rhs)
         g = H @ x + c
         new_lo = (x - g < lower) | pinned
         new_up = (x - g > upper) & ~new_lo
-        if np.array_equal(new_lo, act_lo) and np.array_equal(new_up, act_up):
+        if (new_lo == act_lo).all() and (new_up == act_up).all():
             return x
         act_lo, act_up = new_lo, new_up
     return None
@@ -104,7 +105,7 @@ def solve_box_qp(H: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndar
         IKSolveError: the box is empty, H is singular on the free variables,
             or no convergence within the iteration limit.
     """
-    if np.any(lower > upper):
+    if (lower > upper).any():
         raise IKSolveError("box is empty: some lower bound exceeds its upper bound", status="infeasible")
     try:
         x_free = spd_solve(H, -c)
