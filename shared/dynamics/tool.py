@@ -34,8 +34,9 @@ def target_screw(T_cur: np.ndarray, T_des: np.ndarray, p: ToolParams) -> np.ndar
     """nu_tar (6,) of Section IV-A: k_pose * pose_error(T_cur, T_des), scaled by one common factor
     so that |linear| <= nu_max and |angular| <= omega_max (the screw keeps its direction)."""
     nu = p.k_pose * pose_error(np.asarray(T_cur, dtype=float), np.asarray(T_des, dtype=float))
-    lin = math.sqrt(float(nu[:3] @ nu[:3]))
-    ang = math.sqrt(float(nu[3:] @ nu[3:]))
+    n0, n1, n2, n3, n4, n5 = nu.tolist()
+    lin = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    ang = math.sqrt(n3 * n3 + n4 * n4 + n5 * n5)
     scale = min(1.0, p.nu_max / lin if lin > _EPS else 1.0, p.omega_max / ang if ang > _EPS else 1.0)
     return nu * scale
 
