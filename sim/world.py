@@ -24,14 +24,23 @@ from sim import platform as platform_model
 GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
 # A task is placed when its object comes to rest this close to the place (DESIGN §6 success).
 PLACE_TOLERANCE = 0.05  # m
+# People do not walk into a robot: a mover whose next step would bring it closer than this to the
+# platform or the arm (seen from above), and closer than it is now, waits for the robot instead.
+# A contact with a mover is therefore always the robot's doing.
+MOVER_YIELD_GAP = 0.10  # m
 
 
 def mover_positions(sc: Scenario, t: float) -> np.ndarray:
-    """Positions (n_movers, 2) of the movers at time t (s).
+    """Positions (n_movers, 2) of the movers at time t (s) if none ever waited (see World)."""
+    return mover_positions_along(sc, np.array([m.speed * max(t, 0.0) for m in sc.movers]))
 
-    A mover starts at its first waypoint and walks at its speed along the polyline; with
-    ``loop`` it walks back to the first waypoint and repeats (two waypoints: back and forth),
-    without it stops at the last one. One waypoint or zero speed: it stands still.
+
+def mover_positions_along(sc: Scenario, s: np.ndarray) -> np.ndarray:
+    """Positions (n_movers, 2) of the movers after walking s (n_movers,) metres of their path.
+
+    A mover starts at its first waypoint and walks along the polyline; with ``loop`` it walks
+    back to the first waypoint and repeats (two waypoints: back and forth), without it stops at
+    the last one. One waypoint or zero speed: it stands still.
     """
     out = np.zeros((len(sc.movers), 2))
     for i, m in enumerate(sc.movers):
@@ -43,11 +52,11 @@ def mover_positions(sc: Scenario, t: float) -> np.ndarray:
         if total < 1e-9 or m.speed <= 0.0:
             out[i] = pts[0]
             continue
-        s = m.speed * max(t, 0.0)
-        s = s % total if m.loop else min(s, total)
+        walked = max(float(s[i]), 0.0)
+        walked = walked % total if m.loop else min(walked, total)
         cum = np.concatenate([[0.0], np.cumsum(lengths)])
-        k = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(lengths) - 1))
-        frac = 0.0 if lengths[k] < 1e-12 else (s - cum[k]) / lengths[k]
+        k = int(np.clip(np.searchsorted(cum, walked, side="right") - 1, 0, len(lengths) - 1))
+        frac = 0.0 if lengths[k] < 1e-12 else (walked - cum[k]) / lengths[k]
         out[i] = pts[k] + min(frac, 1.0) * (pts[k + 1] - pts[k])
     return out
 
@@ -75,6 +84,7 @@ class Counters:
     collisions: int = 0
     grasps: int = 0
     releases: int = 0
+    mover_waits: int = 0  # mover-steps spent waiting for the robot (MOVER_YIELD_GAP)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -105,6 +115,7 @@ class World:
     min_platform_clearance: float = math.inf
     min_arm_clearance: float = math.inf
     timed_out: bool = False
+    mover_walked: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n_movers,) m along each path
 
     @classmethod
     def from_scenario(cls, sc: Scenario, rng: np.random.Generator | None = None) -> "World":
@@ -119,6 +130,7 @@ class World:
             objects={o.name: o.position.copy() for o in sc.objects},
             rng=rng if rng is not None else np.random.default_rng(sc.seed),
             arm_com_home=arm_model.arm_com_forward(q0),
+            mover_walked=np.zeros(len(sc.movers)),
         )
         world._update_contacts()
         return world
@@ -135,7 +147,7 @@ class World:
         return arm_model.arm_base_in_world(p.x, p.y, p.theta) @ kinematics.joint_frames(self.arm.q)
 
     def movers(self) -> np.ndarray:
-        return mover_positions(self.scenario, self.t)
+        return mover_positions_along(self.scenario, self.mover_walked)
 
     def mover_radii(self) -> np.ndarray:
         return np.array([m.radius for m in self.scenario.movers])
@@ -167,6 +179,7 @@ class World:
         c.platform_speed_clips += limits.speed + limits.yaw_rate
         c.platform_accel_clips += limits.accel + limits.yaw_acc
 
+        self._step_movers(dt)
         self.tick += 1
         self.t = self.tick * dt
         self._step_gripper(dt)
@@ -174,6 +187,27 @@ class World:
         if not self.timed_out and self.t >= self.scenario.max_time - 1e-9:
             self.timed_out = True
             self.events.append({"kind": "timeout", "t": self.t})
+
+    def _step_movers(self, dt: float) -> None:
+        """Each mover walks on along its path unless that would bring it into the robot."""
+        sc = self.scenario
+        if not sc.movers:
+            return
+        walked_next = self.mover_walked + np.array([m.speed for m in sc.movers]) * dt
+        gap_now = self._gap_to_robot(self.movers())
+        gap_next = self._gap_to_robot(mover_positions_along(sc, walked_next))
+        walks = (gap_next >= MOVER_YIELD_GAP) | (gap_next >= gap_now)
+        self.counters.mover_waits += int(np.count_nonzero(~walks))
+        self.mover_walked = np.where(walks, walked_next, self.mover_walked)
+
+    def _gap_to_robot(self, movers: np.ndarray) -> np.ndarray:
+        """Horizontal clearance (n_movers,) from each mover circle to the platform and the arm."""
+        p = self.platform
+        gap = np.linalg.norm(movers - np.array([p.x, p.y]), axis=1) - robot.FOOTPRINT_RADIUS
+        points, radii, _ = collisions.sample_capsules(arm_model.link_points(self.arm_frames_world()),
+                                                      arm_model.capsule_radii())
+        to_arm = np.linalg.norm(movers[:, None, :] - points[None, :, :2], axis=2) - radii[None, :]
+        return np.minimum(gap, to_arm.min(axis=1)) - self.mover_radii()
 
     def _take_commands(self, commands: Commands) -> None:
         if commands.wheels is not None:

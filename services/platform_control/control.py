@@ -11,8 +11,11 @@ runtime. Per tick:
 3. Eq. 1: the motion is scaled by |w_mobile|.
 4. Hard limits on the command: speed <= V_MAX, |yaw rate| <= YAW_RATE_MAX, acceleration <= A_MAX,
    yaw acceleration <= YAW_ACC_MAX, and a braking guard: the speed never exceeds
-   sqrt(2 A_MAX (d_front - stop_margin)), d_front the smallest clearance within
-   +-guard_half_angle of the heading, so the robot can always stop before touching.
+   sqrt(2 A_MAX s), s the straight travel before the footprint, grown by stop_margin, would
+   touch a scan point (``travel_to_contact``), so the robot can always stop before touching.
+   The laser sits ahead of the platform origin and sees the front 180 degrees, so a point beside
+   the front half of the footprint drops out of view while it can still be hit; the guard
+   therefore also uses points it saw that are now out of view (``BlindMemory``), for a few seconds.
 """
 
 from __future__ import annotations
@@ -39,7 +42,8 @@ class ControlSettings:
     params: PlatformParams = field(default_factory=PlatformParams)
     sector_width: float = math.radians(5.0)  # rad, beams per obstacle (obstacles.py)
     stop_margin: float = 0.05  # m, clearance the braking guard keeps in reserve
-    guard_half_angle: float = math.radians(60.0)  # rad, cone in which the guard looks
+    blind_memory_s: float = 20.0  # s, how long the guard remembers a point that left the laser's view
+    blind_memory_range: float = 1.0  # m from the platform origin; farther points cannot be hit soon
     a_max: float = robot.A_MAX  # m/s^2
     yaw_acc_max: float = robot.YAW_ACC_MAX  # rad/s^2
     v_max: float = robot.V_MAX  # m/s
@@ -47,15 +51,41 @@ class ControlSettings:
 
 
 class ControlState(NamedTuple):
-    """dyn: the dynamics' own state (v, weights); v_out, yaw_out: the last command [m/s, rad/s]."""
+    """dyn: the dynamics' own state (v, weights); v_out, yaw_out: the last command [m/s, rad/s];
+    blind: (K, 3) world x, y [m] and age [s] of recent scan points near the platform, for the
+    guard once they are out of the laser's view (``update_blind_memory``)."""
 
     dyn: PlatformState
     v_out: float
     yaw_out: float
+    blind: np.ndarray = np.zeros((0, 3))
 
 
 def initial_state() -> ControlState:
-    return ControlState(initial_platform_state(), 0.0, 0.0)
+    return ControlState(initial_platform_state(), 0.0, 0.0, np.zeros((0, 3)))
+
+
+BLIND_MEMORY_MAX = 4000  # points; a bound on what blind_memory_s of 20 Hz scans can leave behind
+
+
+def update_blind_memory(memory: np.ndarray, seen_xy: np.ndarray, pose: tuple[float, float, float],
+                        dt: float, s: ControlSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(blind, memory): the remembered points now out of the laser's view, and the memory to
+    carry on (those plus this scan's points), each (K, 3) world x, y and age.
+
+    A remembered point still in view is dropped: this scan says what is there now. Only points
+    near the platform and younger than blind_memory_s are kept.
+    """
+    x, y, theta = pose
+    old = memory + np.array([0.0, 0.0, dt])
+    c, si = math.cos(theta), math.sin(theta)
+    dx, dy = old[:, 0] - x, old[:, 1] - y
+    fx, fy = c * dx + si * dy, -si * dx + c * dy  # platform frame
+    out_of_view = fx <= robot.LASER_MOUNT[0]  # behind the laser: outside its front half-plane
+    blind = old[out_of_view & (np.hypot(fx, fy) < s.blind_memory_range) & (old[:, 2] <= s.blind_memory_s)]
+    near = np.hypot(seen_xy[:, 0] - x, seen_xy[:, 1] - y) < s.blind_memory_range
+    fresh = np.column_stack([seen_xy[near], np.zeros(int(near.sum()))])
+    return blind, np.vstack([blind, fresh])[-BLIND_MEMORY_MAX:]
 
 
 class TickInputs(NamedTuple):
@@ -88,6 +118,24 @@ def _command(state: ControlState, v_des: float, yaw_des: float, dt: float, s: Co
     v_des = min(s.v_max, max(-s.v_max, v_des))
     yaw_des = min(s.yaw_rate_max, max(-s.yaw_rate_max, yaw_des))
     return _ramp(state.v_out, v_des, s.a_max * dt), _ramp(state.yaw_out, yaw_des, s.yaw_acc_max * dt)
+
+
+def travel_to_contact(d: np.ndarray, bearing: np.ndarray, radius: float) -> float:
+    """Forward travel [m] until a footprint circle of ``radius`` touches the nearest obstacle point.
+
+    Points at centre distance r = FOOTPRINT_RADIUS + d and bearing b (from the heading): driving
+    straight, the circle meets one when r cos b - sqrt(radius^2 - (r sin b)^2) is travelled, if
+    |r sin b| < radius and the point is ahead. A point already inside the circle and ahead gives
+    0; points beside the swept band or behind never stop forward motion. inf when nothing is hit.
+    """
+    r = robot.FOOTPRINT_RADIUS + np.asarray(d, dtype=float)
+    ahead = r * np.cos(bearing)
+    side = r * np.sin(bearing)
+    hit = (np.abs(side) < radius) & (ahead > 0.0)
+    if not hit.any():
+        return math.inf
+    s = ahead[hit] - np.sqrt(radius ** 2 - side[hit] ** 2)
+    return max(float(s.min()), 0.0)
 
 
 def _finite(*values) -> bool:
@@ -123,7 +171,8 @@ def _stop(state: ControlState, dt: float, s: ControlSettings, mode: str) -> Tick
     dyn = PlatformState(max(0.0, v_out), state.dyn.w)
     telemetry = {"mode": mode, "v_cmd": v_out, "yaw_cmd": yaw_out,
                  "w_tar": float(state.dyn.w[0]), "w_obs": float(state.dyn.w[1])}
-    return TickResult(ControlState(dyn, v_out, yaw_out), {"u_left": u_left, "u_right": u_right}, telemetry, mode)
+    return TickResult(ControlState(dyn, v_out, yaw_out, state.blind), {"u_left": u_left, "u_right": u_right},
+                      telemetry, mode)
 
 
 def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlSettings,
@@ -148,9 +197,14 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
 
     w_mobile = min(1.0, abs(float(inputs.weights["w_mobile"])))  # Eq. 1
     v_des, yaw_des = w_mobile * res.v, w_mobile * res.phi_dot
-    front = obs.d[np.abs(obs.bearing) <= s.guard_half_angle]
-    d_front = float(front.min()) if front.size else math.inf
-    v_safe = math.sqrt(2.0 * s.a_max * max(d_front - s.stop_margin, 0.0)) if math.isfinite(d_front) else math.inf
+    r_obs = robot.FOOTPRINT_RADIUS + obs.d
+    seen_xy = np.column_stack([x + r_obs * np.cos(obs.psi), y + r_obs * np.sin(obs.psi)])
+    blind, memory = update_blind_memory(state.blind, seen_xy, (x, y, theta), dt, s)
+    bx, by = blind[:, 0] - x, blind[:, 1] - y
+    d_guard = np.concatenate([obs.d, np.hypot(bx, by) - robot.FOOTPRINT_RADIUS])
+    b_guard = np.concatenate([obs.bearing, np.arctan2(by, bx) - theta])
+    travel = travel_to_contact(d_guard, b_guard, robot.FOOTPRINT_RADIUS + s.stop_margin)
+    v_safe = math.sqrt(2.0 * s.a_max * travel) if math.isfinite(travel) else math.inf
     v_des = min(v_des, v_safe)
     v_out, yaw_out = _command(state, v_des, yaw_des, dt, s)
     u_left, u_right = wheel_speeds(yaw_out, v_out)  # Eq. 9-12 of the limited, Eq. 1-scaled motion
@@ -164,4 +218,6 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
         "n_obstacles": int(obs.d.size), "d_obs_min": d_min, "w_mobile": w_mobile,
         "v_cmd": v_out, "yaw_cmd": yaw_out, "v_safe": v_safe if math.isfinite(v_safe) else -1.0,
     }
-    return TickResult(ControlState(res.state, v_out, yaw_out), {"u_left": u_left, "u_right": u_right}, telemetry, "run")
+    telemetry["n_blind"] = int(len(blind))
+    return TickResult(ControlState(res.state, v_out, yaw_out, memory), {"u_left": u_left, "u_right": u_right},
+                      telemetry, "run")

@@ -77,8 +77,12 @@ class PlatformParams:
     v_min: float = 0.05  # m/s, Eq. 16: keep creeping so the heading can still turn
     k_obs: float = 0.35  # 1/s, Eq. 16: v_max,i = k_obs * d_obs,i (tuned in the closed loop)
     alpha_tar: float = 0.5  # Section III-C: +alpha_tar with a target, -alpha_tar without
-    r_gain: float = 3.0  # Eq. 18 gain
-    r_limit: float = 1.5  # Eq. 18, >= 1
+    r_gain: float = 5.0  # Eq. 18 gain (mission-tuned)
+    r_limit: float = 1.0  # Eq. 18, >= 1: the target wins once the way to it is shorter than the nearest obstacle
+    # Eq. 18's d_obs,min: True (extension) counts only obstacles on the way to the target (within
+    # sigma_radius + D_s of the straight path, platform.closest_obstacle_on_the_way); False: the
+    # nearest obstacle anywhere, as the paper writes it. See docs/parameters.md.
+    eq18_on_the_way: bool = True
     rho_0: float = 1.0 / 1.5  # 1/m, Eq. 19: obstacles closer than 1.5 m give avoidance a positive advantage
     # Eq. 20 suppresses the target only when obstacles are closer than 0.8 m (the paper uses rho_0
     # here too; see docs/parameters.md for why the two thresholds are separate).

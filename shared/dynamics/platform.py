@@ -80,6 +80,29 @@ def obstacle_density(d, p: PlatformParams) -> float:
     return 1.0 / max(float(d.min()), p.d_min)
 
 
+def closest_obstacle_on_the_way(d, psi, psi_tar: float, d_tar: float, p: PlatformParams) -> float:
+    """d_obs,min of Eq. 18 [m]: the clearance of the closest obstacle on the way to the target.
+
+    Eq. 18 lets the target suppress avoidance "when the ratio between the distance to the target
+    and the closest object is sufficient to ensure the movement towards the target will be
+    collision free". This tests that directly: an obstacle is on the way when it lies ahead
+    (towards the target) and within R + D_s (``sigma_radius + safety_distance``) of the straight
+    segment from the platform to the target, the footprint swept with its safety distance. A wall
+    beside the path, the box behind the stand point or a person behind the platform is not on the
+    way. inf when nothing is.
+    d (N,) clearances from the footprint, psi (N,) world directions.
+    """
+    d = np.asarray(d, dtype=float)
+    if d.size == 0:
+        return math.inf
+    rel = np.asarray(psi, dtype=float) - psi_tar
+    r = p.sigma_radius + d  # from the platform origin
+    along, lateral = r * np.cos(rel), r * np.sin(rel)
+    beyond = np.clip(along - max(d_tar, 0.0), 0.0, None)
+    on_the_way = (along >= 0.0) & (np.hypot(beyond, lateral) < p.sigma_radius + p.safety_distance)
+    return float(d[on_the_way].min()) if on_the_way.any() else math.inf
+
+
 class PlatformCompetition(NamedTuple):
     """alpha (2,) and gamma (2, 2) (gamma[j, b]: j upon b), order TARGET, OBSTACLE."""
 
@@ -197,6 +220,8 @@ def platform_step(state: PlatformState, phi: float, psi_tar: float, d_tar: float
     d_obs_min = float(d_clamped.min()) if n_obs else math.inf
 
     rho = 1.0 / d_obs_min if n_obs else 0.0  # Eq. 21
+    if p.eq18_on_the_way:
+        d_obs_min = max(closest_obstacle_on_the_way(d_clamped, psi_obs, psi_tar, d_tar, p), p.d_min)
     comp = platform_competition(d_tar, d_obs_min, rho, has_target, p)
     cp = p.competition
     w = integrate_competition(state.w, comp.alpha, comp.gamma, cp.tau, dt, max_substep=cp.max_substep,

@@ -9,6 +9,7 @@ from shared import robot
 from shared.dynamics import PlatformParams, body_velocity, initial_platform_state, platform_step, wheel_speeds
 from shared.dynamics.exceptions import DynamicsError, ParameterError, ShapeError
 from shared.dynamics.platform import (
+    closest_obstacle_on_the_way,
     obstacle_advantage,
     obstacle_density,
     obstacle_heading_rates,
@@ -129,6 +130,50 @@ def test_close_obstacle_wins_and_slows_the_platform():
         state = r.state
     assert r.w[1] > 0.9 and r.w[0] < 0.1  # obstacle behaviour took over (Eq. 19-20)
     assert r.v == pytest.approx(max(P.k_obs * 0.3, P.v_min), abs=0.02)
+
+
+def test_obstacles_on_the_way_to_the_target_by_hand():
+    R, band = P.sigma_radius, P.sigma_radius + P.safety_distance  # 0.4, 0.6 m
+    # Target 2 m straight ahead (psi_tar = 0). Obstacle centres given in the target frame.
+    def d_psi(x, y):
+        return math.hypot(x, y) - R, math.atan2(y, x)
+
+    cases = [
+        ((1.0, 0.59), True),    # beside the path, inside the swept band
+        ((1.0, 0.61), False),   # just outside it
+        ((1.0, -0.59), True),
+        ((2.5, 0.0), True),     # beyond the target, within the band around the end point
+        ((2.7, 0.0), False),
+        ((0.05, 0.55), True),   # level with the platform, inside the band
+        ((-0.3, 0.45), False),  # behind: driving to the target moves away from it
+    ]
+    for (x, y), on in cases:
+        d, psi = d_psi(x, y)
+        got = closest_obstacle_on_the_way(np.array([d]), np.array([psi]), 0.0, 2.0, P)
+        assert (got == pytest.approx(d)) if on else got == math.inf, (x, y)
+    # The closest of those on the way; rotating everything with psi_tar changes nothing.
+    pts = [d_psi(1.5, 0.2), d_psi(0.5, 0.7), d_psi(1.2, -0.1)]
+    d = np.array([a for a, _ in pts])
+    psi = np.array([b for _, b in pts])
+    assert closest_obstacle_on_the_way(d, psi, 0.0, 2.0, P) == pytest.approx(d[2])
+    assert closest_obstacle_on_the_way(d, psi + 2.0, 2.0, 2.0, P) == pytest.approx(d[2])
+    assert closest_obstacle_on_the_way(np.zeros(0), np.zeros(0), 0.0, 2.0, P) == math.inf
+
+
+def test_a_wall_beside_a_free_way_does_not_suppress_the_target():
+    # A wall 0.3 m to the left of the footprint, parallel to the way: Eq. 18 on the way leaves the
+    # target in charge; with the paper's nearest-obstacle d_obs,min (eq18_on_the_way False) the
+    # obstacle behaviour takes over and the target is suppressed (Eq. 20).
+    ys = np.linspace(-3.0, 3.0, 61)
+    d = np.hypot(ys, 0.7) - P.sigma_radius
+    psi = np.arctan2(np.full_like(ys, 0.7), ys)
+    literal = PlatformParams(eq18_on_the_way=False)
+    for params, target_wins in ((P, True), (literal, False)):
+        state = initial_platform_state(0.5)
+        for _ in range(100):
+            r = platform_step(state, 0.0, 0.0, 3.0, True, d, psi, 0.05, params)
+            state = r.state
+        assert (abs(r.w[0]) > 0.9 and abs(r.w[1]) < 0.2) if target_wins else abs(r.w[0]) < 0.1
 
 
 def test_many_beams_do_not_make_the_speed_oscillate():

@@ -5,6 +5,7 @@ Each case checks the behaviour the issue asks for; the figures are in docs/platf
 
 import numpy as np
 
+from shared.dynamics import PlatformParams
 from tests.platform_control.closed_loop import TARGET, run_scenario
 
 D_S = 0.25
@@ -33,7 +34,9 @@ def test_passes_through_a_gap_that_leaves_the_safety_distance():
     r = run_scenario("gap_wide")
     assert r.reached and not r.collided
     assert 2.25 < _y_at(r.path, 4.5) < 3.75  # through the gap
-    assert r.min_clearance > 0.3  # the gap allows 0.35 m per side
+    # The gap allows 0.35 m per side. With the way through it free (Eq. 18 on the way) the target
+    # leads, and the platform keeps its safety distance D_s = 0.2 m rather than centring itself.
+    assert r.min_clearance > PlatformParams().safety_distance
 
 
 def test_goes_around_a_gap_that_is_too_narrow():

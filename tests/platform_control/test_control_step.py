@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from services.platform_control.control import ControlSettings, TickInputs, control_step, initial_state
+from services.platform_control.control import ControlSettings, TickInputs, control_step, initial_state, travel_to_contact
 from shared import robot
 from shared.dynamics import body_velocity
 
@@ -108,6 +108,56 @@ def test_braking_guard_keeps_the_stopping_distance():
     state, out = drive(initial_state(), inputs(ranges=ranges), 100)
     for r in out:
         assert motion(r)[1] <= math.sqrt(2 * robot.A_MAX * (0.5 - S.stop_margin)) + 1e-9
+
+
+def test_travel_to_contact_by_hand():
+    R = robot.FOOTPRINT_RADIUS
+    g = R + 0.05
+    # straight ahead at clearance 0.5: contact after 0.5 - 0.05 m
+    assert travel_to_contact(np.array([0.5]), np.array([0.0]), g) == pytest.approx(0.45)
+    # a point at centre distance r, bearing b: by the circle-line formula
+    r, b = 1.0, math.radians(20.0)
+    expected = r * math.cos(b) - math.sqrt(g ** 2 - (r * math.sin(b)) ** 2)
+    assert travel_to_contact(np.array([r - R]), np.array([b]), g) == pytest.approx(expected)
+    # beside the swept band, behind, or nothing: free
+    assert travel_to_contact(np.array([0.1]), np.array([math.radians(80.0)]), g) == math.inf  # r sin b = 0.49 > g
+    assert travel_to_contact(np.array([0.01]), np.array([math.radians(120.0)]), g) == math.inf
+    assert travel_to_contact(np.zeros(0), np.zeros(0), g) == math.inf
+    # already within the margin and ahead: stop
+    assert travel_to_contact(np.array([0.02]), np.array([math.radians(70.0)]), g) == 0.0
+
+
+def _ranges_with_point(fx, fy, n=181):
+    """A scan (platform at the origin, heading 0) with one return at platform-frame (fx, fy)."""
+    ranges = np.full(n, 8.0)
+    lx, ly = fx - robot.LASER_MOUNT[0], fy - robot.LASER_MOUNT[1]
+    k = int(round((math.atan2(ly, lx) + math.pi / 2) / (math.pi / (n - 1))))
+    ranges[k] = math.hypot(lx, ly)
+    return ranges, (math.pi / (n - 1)) * k - math.pi / 2
+
+
+def test_the_guard_remembers_a_point_beside_the_footprint_that_left_the_view():
+    # A person 0.42 m to the right, seen ahead of the laser; the platform then moves 0.15 m on:
+    # the person is beside the front half of the footprint, out of the laser's 180 degrees, and
+    # still in the way of the swept footprint. The guard must keep braking for it.
+    ranges, angle = _ranges_with_point(0.37, -0.42)
+    lx = robot.LASER_MOUNT[0] + ranges[ranges < 8.0][0] * math.cos(angle)
+    ly = ranges[ranges < 8.0][0] * math.sin(angle)
+    r1 = control_step(initial_state(), inputs(ranges=ranges), DT, S)
+    assert r1.telemetry["n_blind"] == 0  # in view: the scan itself says it is there
+    empty = np.full(181, 8.0)
+    r2 = control_step(r1.state, inputs(ranges=empty, pose=(0.15, 0.0, 0.0)), DT, S)
+    assert r2.telemetry["n_blind"] == 1
+    fx, fy = lx - 0.15, ly
+    g = robot.FOOTPRINT_RADIUS + S.stop_margin
+    travel = fx - math.sqrt(g ** 2 - fy ** 2)
+    assert r2.telemetry["v_safe"] == pytest.approx(math.sqrt(2 * robot.A_MAX * travel), rel=1e-6)
+    # forgotten after blind_memory_s: unbounded again (telemetry -1)
+    state = r2.state
+    for _ in range(int(S.blind_memory_s / DT) + 2):
+        r = control_step(state, inputs(ranges=empty, pose=(0.15, 0.0, 0.0)), DT, S)
+        state = r.state
+    assert r.telemetry["n_blind"] == 0 and r.telemetry["v_safe"] == -1.0
 
 
 def test_telemetry_has_the_documented_fields_and_is_finite():

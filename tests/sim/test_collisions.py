@@ -68,15 +68,17 @@ def test_arm_clearance_over_a_table_top_is_the_gap_minus_the_capsule_radius():
     assert not w.collision
 
 
-def test_a_mover_walking_into_the_platform_is_a_collision():
+def test_the_platform_driving_into_a_mover_is_a_collision():
+    # (A walking mover waits for the robot, sim.world.MOVER_YIELD_GAP: contact is the robot's doing.)
     data = base_dict()
-    data["movers"] = [{"radius": 0.25, "speed": 0.5, "waypoints": [[1.0, 5.0], [1.0, 1.0]], "loop": False}]
+    data["movers"] = [{"radius": 0.25, "speed": 0.0, "waypoints": [[2.0, 3.0]]}]
     w = World.from_scenario(build(data))
+    u = 0.3 / (math.pi * robot.WHEEL_DIAMETER)
     for _ in range(80):
-        w.step(Commands(), 0.05)
+        w.step(Commands(wheels=(u, u)), 0.05)
         if w.collision:
             break
     events = [e for e in w.drain_events() if e["kind"] == "collision"]
     assert events and events[0]["with"] == "mover[0]" and events[0]["part"] == "platform"
-    # Contact when the centres are FOOTPRINT_RADIUS + 0.25 apart: the mover has walked 2 - 0.65 m.
-    assert w.t == pytest.approx((2.0 - robot.FOOTPRINT_RADIUS - 0.25) / 0.5, abs=0.051)
+    # Contact when the centres are FOOTPRINT_RADIUS + 0.25 apart.
+    assert w.platform.x == pytest.approx(2.0 - robot.FOOTPRINT_RADIUS - 0.25, abs=0.02)

@@ -9,7 +9,7 @@ import pytest
 
 from shared import robot
 from sim import gripper as gm
-from sim.world import Commands, World, mover_positions
+from sim.world import MOVER_YIELD_GAP, Commands, World, mover_positions
 from tests.sim.scenario_helpers import base_dict, build
 
 DT = 0.05
@@ -56,6 +56,27 @@ def test_movers_walk_back_and_forth_and_stop_without_loop():
     np.testing.assert_allclose(mover_positions(sc, 1.5)[1], [2.0, 4.5])
     np.testing.assert_allclose(mover_positions(sc, 50.0)[1], [2.0, 4.0])  # stays at the end
     np.testing.assert_allclose(mover_positions(sc, 50.0)[2], [7.0, 5.0])
+
+
+def test_a_mover_waits_for_the_robot_instead_of_walking_into_it():
+    # A person walking down x = 1.0 straight at the robot standing at (1.0, 3.0).
+    data = base_dict()
+    data["movers"] = [{"radius": 0.25, "speed": 0.5, "waypoints": [[1.0, 5.5], [1.0, 0.5]], "loop": False}]
+    w = World.from_scenario(build(data))
+    for _ in range(200):  # 10 s: without waiting it would have walked 5 m, through the robot
+        w.step(Commands(), DT)
+        assert not w.collision
+    y = w.movers()[0, 1]
+    gap = y - 3.0 - robot.FOOTPRINT_RADIUS - 0.25
+    assert 0.0 < gap <= MOVER_YIELD_GAP + 1e-9 and w.counters.mover_waits > 100
+    # The robot drives off along +x: the way is free and the mover walks on to its last waypoint.
+    u = 0.5 / (math.pi * robot.WHEEL_DIAMETER)
+    for _ in range(80):
+        w.step(Commands(wheels=(u, u)), DT)
+    for _ in range(200):
+        w.step(Commands(wheels=(0.0, 0.0)), DT)
+    np.testing.assert_allclose(w.movers()[0], [1.0, 0.5])
+    assert w.counters.collisions == 0
 
 
 def _object_at_home_tool(data):
