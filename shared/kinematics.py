@@ -38,19 +38,35 @@ def _check_q(q) -> np.ndarray:
     return q
 
 
-# Constant part of each DH step: A_i = Rz(q_i) @ B_i with B_i = Tz(d_i) Rx(alpha_i).
-_B = np.zeros((N_JOINTS, 4, 4))
-_B[:, 0, 0] = 1.0
-_B[:, 1, 1] = _COS_ALPHA
-_B[:, 1, 2] = -_SIN_ALPHA
-_B[:, 2, 1] = _SIN_ALPHA
-_B[:, 2, 2] = _COS_ALPHA
-_B[:, 2, 3] = DH_D
-_B[:, 3, 3] = 1.0
-_RZ_TEMPLATE = np.zeros((N_JOINTS, 4, 4))
-_RZ_TEMPLATE[:, 2, 2] = 1.0
-_RZ_TEMPLATE[:, 3, 3] = 1.0
-_EYE4 = np.eye(4)
+_DH = tuple(zip(_COS_ALPHA.tolist(), _SIN_ALPHA.tolist(), DH_D.tolist()))  # (cos alpha_i, sin alpha_i, d_i)
+_BASE_FRAME = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def _chain(q) -> tuple[list[float], list[tuple[float, ...]]]:
+    """The DH recursion on plain floats: frames 0..8 as one list (16 numbers each, row-major),
+    and for each joint i its axis and origin (z and p of frame i-1), for the Jacobian.
+
+    With a_i = 0, A_i = Rz(q_i) Tz(d_i) Rx(alpha_i) turns the axes x, y, z and the origin p
+    of frame i-1 (the columns of its pose) into those of frame i:
+    u = c y - s x, x' = c x + s y, y' = cos(alpha) u + sin(alpha) z,
+    z' = cos(alpha) z - sin(alpha) u, p' = p + d z (c, s = cos q_i, sin q_i). Seven joints
+    are too few for numpy: its per-call cost would be most of the time.
+    """
+    q = _check_q(q)
+    x0, x1, x2, y0, y1, y2, z0, z1, z2, p0, p1, p2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0
+    flat = list(_BASE_FRAME)
+    joints = []
+    for c, s, (ca, sa, d) in zip(np.cos(q).tolist(), np.sin(q).tolist(), _DH):
+        joints.append((z0, z1, z2, p0, p1, p2))
+        p0, p1, p2 = p0 + d * z0, p1 + d * z1, p2 + d * z2
+        u0, u1, u2 = c * y0 - s * x0, c * y1 - s * x1, c * y2 - s * x2
+        x0, x1, x2 = c * x0 + s * y0, c * x1 + s * y1, c * x2 + s * y2
+        y0, y1, y2, z0, z1, z2 = (ca * u0 + sa * z0, ca * u1 + sa * z1, ca * u2 + sa * z2,
+                                  ca * z0 - sa * u0, ca * z1 - sa * u1, ca * z2 - sa * u2)
+        flat += (x0, y0, z0, p0, x1, y1, z1, p1, x2, y2, z2, p2, 0.0, 0.0, 0.0, 1.0)
+    off = robot.TOOL_OFFSET  # the tool centre point: the flange moved along its z axis
+    flat += (x0, y0, z0, p0 + off * z0, x1, y1, z1, p1 + off * z1, x2, y2, z2, p2 + off * z2, 0.0, 0.0, 0.0, 1.0)
+    return flat, joints
 
 
 def joint_frames(q) -> np.ndarray:
@@ -59,22 +75,7 @@ def joint_frames(q) -> np.ndarray:
     Index 0 is the arm base (identity), 1..7 the DH frames after each joint
     (7 = flange), 8 the tool centre point.
     """
-    q = _check_q(q)
-    cq, sq = np.cos(q), np.sin(q)
-    rz = _RZ_TEMPLATE.copy()
-    rz[:, 0, 0] = cq
-    rz[:, 0, 1] = -sq
-    rz[:, 1, 0] = sq
-    rz[:, 1, 1] = cq
-    A = rz @ _B  # (7, 4, 4): Rz(q) Tz(d) Rx(alpha), a = 0
-    frames = np.empty((N_JOINTS + 2, 4, 4))
-    frames[0] = _EYE4
-    frames[1] = T = A[0]
-    for i in range(1, N_JOINTS):
-        T = np.matmul(T, A[i], out=frames[i + 1])  # frame i+1 = frame i · A_i, written in place
-    frames[N_JOINTS + 1] = T
-    frames[N_JOINTS + 1, :3, 3] += robot.TOOL_OFFSET * T[:3, 2]
-    return frames
+    return np.array(_chain(q)[0]).reshape(N_JOINTS + 2, 4, 4)
 
 
 def tool_pose(q) -> np.ndarray:
@@ -101,24 +102,28 @@ def _jacobian_from_frames(frames: np.ndarray, point: np.ndarray, n_joints: int =
 
 def jacobian(q) -> np.ndarray:
     """Geometric Jacobian (6, 7) of the tool point, rows [v; omega], in the arm-base frame."""
-    frames = joint_frames(q)
-    return _jacobian_from_frames(frames, frames[N_JOINTS + 1, :3, 3])
+    return frames_and_jacobian(q)[1]
 
 
 def tool_pose_and_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
     """Tool pose (4, 4) and its Jacobian (6, 7), from one forward-kinematics pass."""
-    frames = joint_frames(q)
-    T = frames[N_JOINTS + 1]
-    return T, _jacobian_from_frames(frames, T[:3, 3])
+    frames, J = frames_and_jacobian(q)
+    return frames[N_JOINTS + 1], J
 
 
 def frames_and_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
     """All frames (9, 4, 4) (see :func:`joint_frames`) and the tool Jacobian (6, 7), one pass.
 
     For callers that need other link points too (obstacle distances of the elbow and wrist).
+    The Jacobian is :func:`_jacobian_from_frames` of the tool point, on plain floats like the frames.
     """
-    frames = joint_frames(q)
-    return frames, _jacobian_from_frames(frames, frames[N_JOINTS + 1, :3, 3])
+    flat, joints = _chain(q)
+    tx, ty, tz = flat[-13], flat[-9], flat[-5]  # tool centre point (last frame, column 3)
+    columns = []
+    for zx, zy, zz, ox, oy, oz in joints:  # joint i turns about z of frame i-1: [z x (t - o); z]
+        rx, ry, rz = tx - ox, ty - oy, tz - oz
+        columns.append((zy * rz - zz * ry, zz * rx - zx * rz, zx * ry - zy * rx, zx, zy, zz))
+    return np.array(flat).reshape(N_JOINTS + 2, 4, 4), np.array(columns).T
 
 
 def point_jacobian(frames: np.ndarray, link: int, point) -> np.ndarray:

@@ -222,7 +222,10 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
         # Far solids add nothing to Eq. 25-29 or to the link tasks: keep the near ones only.
         near = dist2 < config.point_reach2[:, None]
         n_tool, dist2_tool = n_base[0][near[0]], dist2[0][near[0]]
-        n_links = [n_base[i][near[i]] for i in range(1, len(points))]
+        if near[1:].any():
+            n_links = [n_base[i][near[i]] for i in range(1, len(points))]
+        else:  # the common case: every link point is clear
+            n_links = [n_base[0, :0]] * len(config.link_points)
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
             T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
@@ -260,7 +263,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     new_state = ArmState(qd_cmd=qd, w_tool=w_tool, hold_rotation=hold_rotation, started=True, ik_failures=ik_failures,
                          nan_stops=state.nan_stops, stale_stops=state.stale_stops)  # cheaper than dataclasses.replace
     # Rotation angle from the trace (cheaper than the full log, same number).
-    cos_err = (float(np.einsum("ij,ij->", T_des[:3, :3], T_cur[:3, :3])) - 1.0) / 2.0
+    cos_err = (float(np.vdot(T_des[:3, :3], T_cur[:3, :3])) - 1.0) / 2.0
     rot_err = math.acos(max(-1.0, min(1.0, cos_err))) if has_target else 0.0
     w_tar, w_obs = tool.w.tolist()
     dq_home = config.q_home - q

@@ -132,3 +132,13 @@ def test_frames_and_jacobian_match_the_single_calls():
     F, J = frames_and_jacobian(q)
     np.testing.assert_array_equal(F, joint_frames(q))
     np.testing.assert_array_equal(J, jacobian(q))
+
+
+def test_tool_jacobian_equals_the_point_jacobian_of_the_tool():
+    # frames_and_jacobian writes the tool Jacobian out on floats; point_jacobian is the numpy form.
+    from shared.kinematics import frames_and_jacobian
+
+    for q in np.random.default_rng(11).uniform(-JOINT_LIMITS, JOINT_LIMITS, (20, 7)):
+        F, J = frames_and_jacobian(q)
+        np.testing.assert_allclose(J[:3], point_jacobian(F, 8, F[8][:3, 3]), rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(J[3:], F[:7, :3, 2].T)
