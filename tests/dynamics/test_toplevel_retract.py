@@ -61,6 +61,29 @@ def test_far_arm_out_suppresses_mobile_then_releases_it_at_home():
     assert w[MOBILE] > 0.9
 
 
+def test_mobile_comes_back_on_when_the_base_drifts_off_the_stand_point():
+    # Fig. 6 / Section V-B: at the table Mobile is off and Acquisition on; the base drifts 0.3 m
+    # away (d_tar above d_threshold_mobile): Eq. 4 turns Mobile back on (the paper's noise lets
+    # it leave w = 0), and when the base is back, Mobile goes off again. Retract stays off, so
+    # gamma_retract,mobile does not hold Mobile down even with the arm far from home.
+    cp = P.competition
+    rng = np.random.default_rng(3)
+    q_out = HOME + 0.8
+    w = np.array([0.0, 1.0, 0.0])
+
+    def run(d_tar, seconds):
+        nonlocal w
+        comp = toplevel_competition(d_tar, q_out, HOME, P)
+        for _ in range(int(seconds / 0.05)):
+            w = integrate_competition(w, comp.alpha, comp.gamma, cp.tau, 0.05, noise_std=cp.noise_std, rng=rng)
+        return np.abs(w)
+
+    assert run(0.02, 2.0)[MOBILE] < 0.05
+    drifted = run(0.3, 6.0)
+    assert drifted[MOBILE] > 0.9 and drifted[ACQUISITION] > 0.9 and drifted[RETRACT] < 0.1
+    assert run(0.02, 6.0)[MOBILE] < 0.1
+
+
 def test_fusion_eq1_eq2():
     assert fuse_wheels(0.5, 2.0, -1.0) == (1.0, -0.5)
     assert fuse_wheels(-0.5, 2.0, -1.0) == (1.0, -0.5)  # |w|
