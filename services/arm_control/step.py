@@ -232,7 +232,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
         if near[1:].any():
             n_links = [n_base[i][near[i]] for i in range(1, len(points))]
         else:  # the common case: every link point is clear
-            n_links = [n_base[0, :0]] * len(config.link_points)
+            n_links = [np.zeros((0, 3))] * len(config.link_points)
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
             T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
