@@ -94,27 +94,26 @@ def test_same_seed_gives_an_identical_timeline(default_run, tmp_path):
     assert (tmp_path / "again" / "timeline.csv").read_bytes() == (out / "timeline.csv").read_bytes()
 
 
-def test_two_task_scenario_succeeds(tmp_path):
-    out = tmp_path / "two"
-    res = mobman_run(out, "--scenario", str(SCENARIOS / "two-tasks.toml"))
+def successful_run(out: Path, scenario: str) -> dict:
+    """metrics.json of a `mobman run` of a bundled scenario that must succeed without contact."""
+    res = mobman_run(out, "--scenario", str(SCENARIOS / scenario))
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     m = metrics_of(out)
-    assert m["success"] and m["collisions"] == 0
-    assert [t["pick"] for t in m["tasks"]] == ["bottle", "can"]
+    assert m["success"] and m["collisions"] == 0 and m["min_platform_clearance_m"] > 0.0
     assert all(t["placed"] and t["place_error_m"] <= 0.05 for t in m["tasks"])
+    return m
+
+
+def test_two_task_scenario_succeeds(tmp_path):
+    m = successful_run(tmp_path / "two", "two-tasks.toml")
+    assert [t["pick"] for t in m["tasks"]] == ["bottle", "can"]
     assert m["tasks"][0]["t_placed_s"] < m["tasks"][1]["t_picked_s"]  # in order
-    phases = [r["phase"] for r in timeline_of(out)]
-    assert phases.count("release") > 0 and phases[-1] == "done"
+    assert [r["phase"] for r in timeline_of(tmp_path / "two")][-1] == "done"
 
 
 def test_scenario_with_movers_crossing_the_path_succeeds(tmp_path):
-    out = tmp_path / "movers"
-    res = mobman_run(out, "--scenario", str(SCENARIOS / "mover-crossing.toml"))
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    m = metrics_of(out)
-    assert m["success"] and m["collisions"] == 0
-    assert m["tasks"][0]["placed"] and m["tasks"][0]["place_error_m"] <= 0.05
-    assert m["min_platform_clearance_m"] > 0.0
+    m = successful_run(tmp_path / "movers", "mover-crossing.toml")
+    assert len(m["tasks"]) == 1
 
 
 BAD_SCENARIOS = {
