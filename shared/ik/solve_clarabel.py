@@ -13,6 +13,11 @@ _N = 7
 # Box as two nonnegative cones: [I; -I] x + s = [upper; -lower], s >= 0.
 _A = sparse.csc_matrix(np.vstack([np.eye(_N), -np.eye(_N)]))
 _CONES = [clarabel.NonnegativeConeT(2 * _N)]
+# Upper triangle of a dense 7x7 in CSC order (column j holds rows 0..j): P is built from these
+# instead of converting a dense np.triu, which cost as much as the solve itself.
+_TRIU_ROWS = np.concatenate([np.arange(j + 1) for j in range(_N)])
+_TRIU_COLS = np.concatenate([np.full(j + 1, j) for j in range(_N)])
+_TRIU_INDPTR = np.concatenate([[0], np.cumsum(np.arange(1, _N + 1))])
 
 
 def _settings() -> clarabel.DefaultSettings:
@@ -33,7 +38,9 @@ def solve_ik_clarabel(problem: IKProblem) -> np.ndarray:
     Raises:
         IKSolveError: Clarabel did not report ``Solved``.
     """
-    P = sparse.csc_matrix(np.triu(0.5 * (problem.H + problem.H.T)))
+    H = problem.H
+    P = sparse.csc_matrix((0.5 * (H[_TRIU_ROWS, _TRIU_COLS] + H[_TRIU_COLS, _TRIU_ROWS]), _TRIU_ROWS, _TRIU_INDPTR),
+                          shape=(_N, _N))  # upper triangle of (H + Hᵀ)/2
     b = np.concatenate([problem.upper, -problem.lower])
     try:
         solution = clarabel.DefaultSolver(P, problem.c, _A, b, _CONES, _SETTINGS).solve()
