@@ -202,7 +202,11 @@ class Bus:
     def _publisher(self, suffix: str) -> zenoh.Publisher:
         pub = self._publishers.get(suffix)
         if pub is None:
-            control = suffix.startswith(("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/"))
+            # Everything a control loop or the run's timeline is built from blocks rather than
+            # drops under congestion: a lockstep run must not depend on what a loaded machine
+            # lost (the timeline's controller weights come from telemetry/). Only health/ drops.
+            control = suffix.startswith(("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/",
+                                         "telemetry/"))
             pub = self.session.declare_publisher(
                 self.key(suffix),
                 encoding=zenoh.Encoding.APPLICATION_MSGPACK if hasattr(zenoh.Encoding, "APPLICATION_MSGPACK") else None,

@@ -33,9 +33,18 @@ def target_heading_rate(phi: float, psi_tar: float, p: PlatformParams) -> float:
     return p.lambda_tar_phi * math.sin(psi_tar - phi)
 
 
-def target_speed_rate(v: float, d_tar: float, p: PlatformParams) -> float:
-    """Eq. 14: f_tar^v = lambda_tar^v (min(k_tar d_tar, v_max) - v) [m/s^2]."""
-    return p.lambda_tar_v * (min(p.k_tar * d_tar, p.v_max) - v)
+def target_speed_rate(v: float, d_tar: float, p: PlatformParams, heading_error: float = 0.0) -> float:
+    """Eq. 14: f_tar^v = lambda_tar^v (min(k_tar d_tar, v_max) - v) [m/s^2].
+
+    Extension (``p.speed_follows_heading``): the desired speed is scaled by
+    max(0, cos(psi_tar - phi)), ``heading_error`` = psi_tar - phi, so a platform facing away
+    from its target turns towards it before it drives, instead of driving off at full speed
+    while Eq. 13 turns it round (the base cannot reverse).
+    """
+    desired = min(p.k_tar * d_tar, p.v_max)
+    if p.speed_follows_heading:
+        desired *= max(0.0, math.cos(heading_error))
+    return p.lambda_tar_v * (desired - v)
 
 
 # --- obstacle dynamics -------------------------------------------------------
@@ -238,7 +247,7 @@ def platform_step(state: PlatformState, phi: float, psi_tar: float, d_tar: float
     f_tar_phi = target_heading_rate(phi, psi_tar, p)
     if d_tar < p.heading_fade_distance:
         f_tar_phi *= d_tar / p.heading_fade_distance  # psi_tar is meaningless at the target
-    f_tar_v = target_speed_rate(v, d_tar, p)
+    f_tar_v = target_speed_rate(v, d_tar, p, psi_tar - phi)
     kappa = w_tar * p.lambda_tar_v
     if n_obs:
         f_obs_phi = float(obstacle_heading_rates(phi, d_clamped, psi_obs, p).sum())

@@ -29,6 +29,11 @@ def test_target_terms_by_hand():
     assert target_heading_rate(0.2, 0.7, P) == pytest.approx(P.lambda_tar_phi * math.sin(0.5))  # Eq. 13
     assert target_speed_rate(0.3, 0.5, P) == pytest.approx(P.lambda_tar_v * (P.k_tar * 0.5 - 0.3))  # Eq. 14
     assert target_speed_rate(0.3, 50.0, P) == pytest.approx(P.lambda_tar_v * (P.v_max - 0.3))
+    # speed_follows_heading: 60 deg off halves the desired speed, a target behind asks for none
+    assert target_speed_rate(0.0, 50.0, P, math.radians(60.0)) == pytest.approx(P.lambda_tar_v * 0.5 * P.v_max)
+    assert target_speed_rate(0.2, 50.0, P, math.radians(170.0)) == pytest.approx(-P.lambda_tar_v * 0.2)
+    literal = PlatformParams(speed_follows_heading=False)
+    assert target_speed_rate(0.2, 50.0, literal, math.radians(170.0)) == pytest.approx(P.lambda_tar_v * (P.v_max - 0.2))
 
 
 def test_obstacle_heading_by_hand_and_wrapped():
@@ -176,6 +181,23 @@ def test_a_wall_beside_a_free_way_does_not_suppress_the_target():
         assert (abs(r.w[0]) > 0.9 and abs(r.w[1]) < 0.2) if target_wins else abs(r.w[0]) < 0.1
 
 
+def test_a_target_behind_is_turned_to_before_driving():
+    # Facing east, target 3 m to the west-north-west: the platform turns first and drives only
+    # once it faces the target, so it never gets farther than a few cm from where it stood.
+    x, y, phi = 0.0, 0.0, 0.0
+    tx, ty = -3.0, 0.3
+    state = initial_platform_state(0.9)
+    farthest = 0.0
+    for _ in range(400):
+        d_tar, psi = math.hypot(tx - x, ty - y), math.atan2(ty - y, tx - x)
+        r = platform_step(state, phi, psi, d_tar, True, np.zeros(0), np.zeros(0), 0.05, P)
+        state = r.state
+        phi += r.phi_dot * 0.05
+        x, y = x + r.v * math.cos(phi) * 0.05, y + r.v * math.sin(phi) * 0.05
+        farthest = max(farthest, x)
+    assert farthest < 0.1 and math.hypot(tx - x, ty - y) < 1.0
+
+
 def test_many_beams_do_not_make_the_speed_oscillate():
     state = initial_platform_state(0.9)._replace(v=1.0)
     d = np.full(361, 0.4)
@@ -234,7 +256,7 @@ def test_fusion_eq8_and_sum_eq17_by_hand():
     f_obs_v = sum(obstacle_speed_rates(v, [di], p)[0] for di in d)
     assert r.f_obs == pytest.approx([f_obs_phi, f_obs_v])
     assert r.phi_dot == pytest.approx(0.6 * target_heading_rate(phi, psi_tar, p) + 0.3 * f_obs_phi, rel=1e-6)  # Eq. 8
-    f_v = 0.6 * target_speed_rate(v, d_tar, p) + 0.3 * f_obs_v
+    f_v = 0.6 * target_speed_rate(v, d_tar, p, psi_tar - phi) + 0.3 * f_obs_v
     active = np.count_nonzero(obstacle_speed_rates(v, d, p))
     kappa = 0.6 * p.lambda_tar_v + 0.3 * p.lambda_obs_v * active
     assert r.v == pytest.approx(v + dt * f_v / (1 + dt * kappa), rel=1e-6)
