@@ -67,7 +67,7 @@ class PlatformParams:
     lambda_tar_v: float = 1.0  # 1/s, Eq. 14 speed attractor strength
     k_tar: float = 0.25  # 1/s, Eq. 14: desired speed per metre to the target (lambda_tar_v >= 4 k_tar: no overshoot)
     v_max: float = robot.V_MAX  # m/s, Eq. 14
-    # Extension of Eq. 14: desired speed times max(0, cos(psi_tar - phi)); see target_speed_rate.
+    # Extension of Eq. 14: desired speed times (1 + cos(psi_tar - phi)) / 2; see target_speed_rate.
     speed_follows_heading: bool = True
     lambda_obs_phi: float = 2.5  # 1/s, Eq. 15 repellor strength per obstacle (tuned in the closed loop)
     c_obs: float = 1.5  # 1/m, Eq. 15 decay with distance

@@ -37,13 +37,14 @@ def target_speed_rate(v: float, d_tar: float, p: PlatformParams, heading_error: 
     """Eq. 14: f_tar^v = lambda_tar^v (min(k_tar d_tar, v_max) - v) [m/s^2].
 
     Extension (``p.speed_follows_heading``): the desired speed is scaled by
-    max(0, cos(psi_tar - phi)), ``heading_error`` = psi_tar - phi, so a platform facing away
+    (1 + cos(psi_tar - phi)) / 2, ``heading_error`` = psi_tar - phi, so a platform facing away
     from its target turns towards it before it drives, instead of driving off at full speed
-    while Eq. 13 turns it round (the base cannot reverse).
+    while Eq. 13 turns it round (the base cannot reverse). Half speed at 90 degrees: a detour
+    that leads across the target direction is not slowed to a crawl.
     """
     desired = min(p.k_tar * d_tar, p.v_max)
     if p.speed_follows_heading:
-        desired *= max(0.0, math.cos(heading_error))
+        desired *= 0.5 * (1.0 + math.cos(heading_error))
     return p.lambda_tar_v * (desired - v)
 
 

@@ -29,9 +29,10 @@ def test_target_terms_by_hand():
     assert target_heading_rate(0.2, 0.7, P) == pytest.approx(P.lambda_tar_phi * math.sin(0.5))  # Eq. 13
     assert target_speed_rate(0.3, 0.5, P) == pytest.approx(P.lambda_tar_v * (P.k_tar * 0.5 - 0.3))  # Eq. 14
     assert target_speed_rate(0.3, 50.0, P) == pytest.approx(P.lambda_tar_v * (P.v_max - 0.3))
-    # speed_follows_heading: 60 deg off halves the desired speed, a target behind asks for none
-    assert target_speed_rate(0.0, 50.0, P, math.radians(60.0)) == pytest.approx(P.lambda_tar_v * 0.5 * P.v_max)
-    assert target_speed_rate(0.2, 50.0, P, math.radians(170.0)) == pytest.approx(-P.lambda_tar_v * 0.2)
+    # speed_follows_heading: 90 deg off halves the desired speed, a target behind asks for ~none
+    assert target_speed_rate(0.0, 50.0, P, math.radians(90.0)) == pytest.approx(P.lambda_tar_v * 0.5 * P.v_max)
+    assert target_speed_rate(0.0, 50.0, P, math.radians(60.0)) == pytest.approx(P.lambda_tar_v * 0.75 * P.v_max)
+    assert target_speed_rate(0.2, 50.0, P, math.pi) == pytest.approx(-P.lambda_tar_v * 0.2)
     literal = PlatformParams(speed_follows_heading=False)
     assert target_speed_rate(0.2, 50.0, literal, math.radians(170.0)) == pytest.approx(P.lambda_tar_v * (P.v_max - 0.2))
 
