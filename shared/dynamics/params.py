@@ -122,6 +122,11 @@ class ToolParams:
     alpha_tar: float = 0.5  # Section IV-C
     r_gain: float = 3.0  # Eq. 30
     r_limit: float = 1.5  # Eq. 30
+    # Eq. 30's dist_min (extension, as the platform's Eq. 18): only obstacles on the way to the
+    # target, within path_radius of the straight tool path (tool.closest_tool_obstacle_on_the_way);
+    # False: the nearest anywhere. path_radius: the gripper's capsule (0.045 m) and 1.5 cm.
+    eq30_on_the_way: bool = True
+    path_radius: float = 0.06  # m
     rho_0: float = 1.0 / 0.25  # 1/m, Eq. 31-32: obstacles within 25 cm of the tool activate avoidance
     sigma_rho: float = 2.0  # 1/m, Eq. 32
     d_min: float = 1e-3  # m, clamp for |n_i| and d_tar

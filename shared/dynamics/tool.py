@@ -132,6 +132,28 @@ class ToolCompetition(NamedTuple):
     gamma: np.ndarray
 
 
+def closest_tool_obstacle_on_the_way(n: np.ndarray, dist: np.ndarray, to_target: np.ndarray,
+                                     p: ToolParams) -> float:
+    """The dist_min of Eq. 30 [m]: the closest obstacle on the tool's way to its target.
+
+    As for the platform (``platform.closest_obstacle_on_the_way``): Eq. 30 asks whether the
+    motion to the target is collision free, so only obstacle points ahead of the tool and within
+    ``path_radius`` of the straight segment to the target count. The table top under a place pose
+    is not on the way; a sphere between tool and target is. n (N, 3) obstacle-to-tool vectors
+    (the module's convention), dist (N,) their lengths, to_target (3,) target minus tool
+    position. inf when nothing is.
+    """
+    d_tar = math.sqrt(float(to_target @ to_target))
+    if dist.size == 0 or d_tar < p.d_min:
+        return math.inf
+    u = to_target / d_tar
+    along = -(n @ u)  # the obstacle point is at -n from the tool
+    lateral = np.sqrt(np.maximum(dist * dist - along * along, 0.0))
+    beyond = np.clip(along - d_tar, 0.0, None)
+    on_the_way = (along >= 0.0) & (np.hypot(beyond, lateral) < p.path_radius)
+    return float(dist[on_the_way].min()) if on_the_way.any() else math.inf
+
+
 def tool_competition(d_tar: float, dist_min: float, rho: float, has_target: bool, p: ToolParams) -> ToolCompetition:
     """Section IV-C: alpha_tar = +-0.5, gamma_tar,obs (Eq. 30), alpha_obs (Eq. 31), gamma_obs,tar (Eq. 32)."""
     ratio = dist_min / max(d_tar, p.d_min)
@@ -198,7 +220,9 @@ def tool_step(nu_cur, w, T_cur, T_des, has_target: bool, n, dt: float, p: ToolPa
         d_tar = math.inf
     dist = np.sqrt(np.einsum("ij,ij->i", n, n))
     dist_min = max(float(dist.min()), p.d_min) if dist.size else math.inf
-    rho = 1.0 / dist_min if dist.size else 0.0
+    rho = 1.0 / dist_min if dist.size else 0.0  # Eq. 21 with tool distances
+    if p.eq30_on_the_way and has_target:
+        dist_min = max(closest_tool_obstacle_on_the_way(n, dist, dp, p), p.d_min)
     comp = tool_competition(d_tar, dist_min, rho, has_target, p)
     cp = p.competition
     w_new = integrate_competition(w, comp.alpha, comp.gamma, cp.tau, dt, max_substep=cp.max_substep,

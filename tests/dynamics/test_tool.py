@@ -8,6 +8,7 @@ import pytest
 from shared.dynamics import ToolParams, tool_step
 from shared.dynamics.exceptions import DynamicsError, ShapeError
 from shared.dynamics.tool import (
+    closest_tool_obstacle_on_the_way,
     obstacle_angles,
     obstacle_direction_rate,
     obstacle_speed_rate,
@@ -96,6 +97,39 @@ def test_reaches_the_target_pose_in_free_space():
     assert np.linalg.norm(T[:3, 3] - T_des[:3, 3]) < 1e-3
     assert np.allclose(T[:3, :3], T_des[:3, :3], atol=1e-3)
     assert speeds.max() <= P.nu_max * 1.001
+
+
+def test_tool_obstacles_on_the_way_by_hand():
+    # Tool at the origin, target 0.3 m along +x; obstacle points given where they are, n = -point.
+    r = P.path_radius
+    to_target = np.array([0.3, 0.0, 0.0])
+    cases = [
+        ([0.15, 0.0, -(r - 0.005)], True),   # just inside the band below the path
+        ([0.15, 0.0, -(r + 0.005)], False),  # a surface under the place pose, just outside it
+        ([0.33, 0.0, 0.0], True),            # beyond the target, within the band around its end
+        ([0.37, 0.0, 0.0], False),
+        ([-0.03, 0.0, 0.0], False),          # behind the tool
+    ]
+    for point, on in cases:
+        n = -np.array([point])
+        dist = np.linalg.norm(n, axis=1)
+        got = closest_tool_obstacle_on_the_way(n, dist, to_target, P)
+        assert (got == pytest.approx(dist[0])) if on else got == math.inf, point
+
+
+def test_a_surface_under_the_place_pose_does_not_suppress_the_target():
+    # Placing: the tool moves 10 cm sideways to a pose 7.5 cm above a surface. With Eq. 30 on the
+    # way the target stays in charge (the surface is not in the way); with the paper's nearest
+    # obstacle anywhere the obstacle behaviour takes over (rho = 13 > rho_0 = 4).
+    T_des = transform(p=[0.1, 0.0, 0.0])
+    n = np.array([[0.0, 0.0, 0.075]])  # the surface point straight below, n from it to the tool
+    literal = ToolParams(eq30_on_the_way=False)
+    for params, target_wins in ((P, True), (literal, False)):
+        w = np.array([0.9, 0.1])
+        for _ in range(60):
+            r = tool_step(np.zeros(6), w, np.eye(4), T_des, True, n, 0.05, params, np.random.default_rng(0))
+            w = r.w
+        assert (abs(w[0]) > 0.9) if target_wins else (abs(w[0]) < 0.1), params
 
 
 def test_goes_around_a_point_obstacle_on_the_straight_line():
