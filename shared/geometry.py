@@ -95,3 +95,11 @@ def point_segment_distance(p, a, b) -> tuple[float, np.ndarray]:
     t = 0.0 if denom < 1e-18 else float(np.clip((p - a) @ ab / denom, 0.0, 1.0))
     closest = a + t * ab
     return float(np.linalg.norm(p - closest)), closest
+
+
+def on_the_way(along: np.ndarray, lateral: np.ndarray, length: float, radius: float) -> np.ndarray:
+    """Mask of points "on the way" along a straight path of ``length`` from the origin: ahead
+    (along >= 0) and closer than ``radius`` to the segment. Points are given by their coordinate
+    along the path and their lateral distance from it (Eq. 18 and Eq. 30 on the way)."""
+    beyond = np.clip(along - max(length, 0.0), 0.0, None)
+    return (along >= 0.0) & (np.hypot(beyond, lateral) < radius)

@@ -89,6 +89,18 @@ def arm_base_in_platform() -> np.ndarray:
     return T
 
 
+def arm_base_in_world(x: float, y: float, theta: float) -> np.ndarray:
+    """Arm base (4, 4) in the world for a platform pose: ``platform_to_world(x, y, theta) @
+    arm_base_in_platform()`` written out (the platform turns about z, the mount only translates);
+    the arm tick calls it every tick, where two np.eye and a product cost more than the maths."""
+    c, s = math.cos(theta), math.sin(theta)
+    mx, my, mz = ARM_MOUNT
+    return np.array([[c, -s, 0.0, c * mx - s * my + x],
+                     [s, c, 0.0, s * mx + c * my + y],
+                     [0.0, 0.0, 1.0, mz],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
 def camera_in_tool() -> np.ndarray:
     """Homogeneous transform (4x4) of the camera in the tool frame."""
     T = np.eye(4)

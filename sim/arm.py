@@ -121,9 +121,7 @@ def arm_com_forward(q) -> float:
     return float(robot.ARM_MOUNT[0] + arm_com_in_base(q)[0])
 
 
-def arm_base_in_world(x: float, y: float, theta: float) -> np.ndarray:
-    """Arm base (4, 4) in the world for a platform pose."""
-    return robot.platform_to_world(x, y, theta) @ robot.arm_base_in_platform()
+arm_base_in_world = robot.arm_base_in_world  # arm base (4, 4) in the world for a platform pose
 
 
 def tool_in_world(x: float, y: float, theta: float, q) -> np.ndarray:

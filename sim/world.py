@@ -146,6 +146,14 @@ class World:
         p = self.platform
         return arm_model.arm_base_in_world(p.x, p.y, p.theta) @ kinematics.joint_frames(self.arm.q)
 
+    def _arm_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The arm as collision samples: joint frames (9, 4, 4) in the world, capsule axis
+        points (P, 3), their radii (P,) and capsule index (P,). Once per step, shared by the
+        movers and the contacts."""
+        frames = self.arm_frames_world()
+        points, radii, index = collisions.sample_capsules(arm_model.link_points(frames), arm_model.capsule_radii())
+        return frames, points, radii, index
+
     def movers(self) -> np.ndarray:
         return mover_positions_along(self.scenario, self.mover_walked)
 
@@ -179,33 +187,34 @@ class World:
         c.platform_speed_clips += limits.speed + limits.yaw_rate
         c.platform_accel_clips += limits.accel + limits.yaw_acc
 
-        self._step_movers(dt)
+        arm = self._arm_samples()  # the arm does not move again this step
+        self._step_movers(dt, arm)
         self.tick += 1
         self.t = self.tick * dt
         self._step_gripper(dt)
-        self._update_contacts()
+        self._update_contacts(arm)
         if not self.timed_out and self.t >= self.scenario.max_time - 1e-9:
             self.timed_out = True
             self.events.append({"kind": "timeout", "t": self.t})
 
-    def _step_movers(self, dt: float) -> None:
+    def _step_movers(self, dt: float, arm) -> None:
         """Each mover walks on along its path unless that would bring it into the robot."""
         sc = self.scenario
         if not sc.movers:
             return
         walked_next = self.mover_walked + np.array([m.speed for m in sc.movers]) * dt
-        gap_now = self._gap_to_robot(self.movers())
-        gap_next = self._gap_to_robot(mover_positions_along(sc, walked_next))
+        _, points, radii, _ = arm
+        gap_now = self._gap_to_robot(self.movers(), points, radii)
+        gap_next = self._gap_to_robot(mover_positions_along(sc, walked_next), points, radii)
         walks = (gap_next >= MOVER_YIELD_GAP) | (gap_next >= gap_now)
         self.counters.mover_waits += int(np.count_nonzero(~walks))
         self.mover_walked = np.where(walks, walked_next, self.mover_walked)
 
-    def _gap_to_robot(self, movers: np.ndarray) -> np.ndarray:
-        """Horizontal clearance (n_movers,) from each mover circle to the platform and the arm."""
+    def _gap_to_robot(self, movers: np.ndarray, points: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Horizontal clearance (n_movers,) from each mover circle to the platform and the arm
+        (its capsule samples ``points``, ``radii``)."""
         p = self.platform
         gap = np.linalg.norm(movers - np.array([p.x, p.y]), axis=1) - robot.FOOTPRINT_RADIUS
-        points, radii, _ = collisions.sample_capsules(arm_model.link_points(self.arm_frames_world()),
-                                                      arm_model.capsule_radii())
         to_arm = np.linalg.norm(movers[:, None, :] - points[None, :, :2], axis=2) - radii[None, :]
         return np.minimum(gap, to_arm.min(axis=1)) - self.mover_radii()
 
@@ -261,7 +270,8 @@ class World:
                 return i
         return None
 
-    def _update_contacts(self) -> None:
+    def _update_contacts(self, arm=None) -> None:
+        """Clearances, contacts and collision events now; ``arm``: this step's ``_arm_samples``."""
         sc = self.scenario
         movers, radii = self.movers(), self.mover_radii()
         walls = np.array([np.stack([w.start, w.end]) for w in sc.walls]).reshape(-1, 2, 2)
@@ -269,9 +279,7 @@ class World:
         self.platform_contact = collisions.platform_contact(
             np.array([p.x, p.y]), robot.FOOTPRINT_RADIUS, walls, sc.obstacles, movers, radii)
 
-        frames = self.arm_frames_world()
-        ends = arm_model.link_points(frames)
-        points, prad, pidx = collisions.sample_capsules(ends, arm_model.capsule_radii())
+        frames, points, prad, pidx = self._arm_samples() if arm is None else arm
         tcp = frames[-1, :3, 3]
         cylinders, skip = [], {}
         for o in sc.objects:

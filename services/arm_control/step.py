@@ -111,18 +111,8 @@ def ramp_to_stop(qd: np.ndarray, dt: float, accel: np.ndarray) -> np.ndarray:
 
 
 def base_in_world(pose: np.ndarray) -> np.ndarray:
-    """Arm base (4, 4) in the world for a platform pose [x, y, theta].
-
-    ``robot.platform_to_world(x, y, theta) @ robot.arm_base_in_platform()`` written out: the
-    platform turns about z and the mount only translates (cheaper than two np.eye and a product).
-    """
-    x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(theta), math.sin(theta)
-    mx, my, mz = robot.ARM_MOUNT
-    return np.array([[c, -s, 0.0, c * mx - s * my + x],
-                     [s, c, 0.0, s * mx + c * my + y],
-                     [0.0, 0.0, 1.0, mz],
-                     [0.0, 0.0, 0.0, 1.0]])
+    """Arm base (4, 4) in the world for a platform pose [x, y, theta]."""
+    return robot.arm_base_in_world(float(pose[0]), float(pose[1]), float(pose[2]))
 
 
 def _finite(*values) -> bool:

@@ -15,7 +15,8 @@ runtime. Per tick:
    touch a scan point (``travel_to_contact``), so the robot can always stop before touching.
    The laser sits ahead of the platform origin and sees the front 180 degrees, so a point beside
    the front half of the footprint drops out of view while it can still be hit; the guard
-   therefore also uses points it saw that are now out of view (``BlindMemory``), for a few seconds.
+   therefore also uses points it saw that are now out of view (``update_blind_memory``), for
+   ``blind_memory_s``.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ class ControlState(NamedTuple):
     dyn: PlatformState
     v_out: float
     yaw_out: float
-    blind: np.ndarray = np.zeros((0, 3))
+    blind: np.ndarray
 
 
 def initial_state() -> ControlState:
@@ -68,24 +69,27 @@ def initial_state() -> ControlState:
 BLIND_MEMORY_MAX = 4000  # points; a bound on what blind_memory_s of 20 Hz scans can leave behind
 
 
-def update_blind_memory(memory: np.ndarray, seen_xy: np.ndarray, pose: tuple[float, float, float],
+def update_blind_memory(memory: np.ndarray, seen: np.ndarray, pose: tuple[float, float, float],
                         dt: float, s: ControlSettings) -> tuple[np.ndarray, np.ndarray]:
-    """(blind, memory): the remembered points now out of the laser's view, and the memory to
-    carry on (those plus this scan's points), each (K, 3) world x, y and age.
+    """(blind, memory) after this tick.
 
-    A remembered point still in view is dropped: this scan says what is there now. Only points
-    near the platform and younger than blind_memory_s are kept.
+    blind (K, 2): the remembered points now out of the laser's view, in the platform frame
+    (x ahead, y left) for the guard. memory (M, 3): world x, y and age of those plus this scan's
+    points ``seen`` (N, 2, platform frame), to carry on. A remembered point still in view is
+    dropped: this scan says what is there now. Only points near the platform and younger than
+    blind_memory_s are kept.
     """
     x, y, theta = pose
-    old = memory + np.array([0.0, 0.0, dt])
     c, si = math.cos(theta), math.sin(theta)
+    old = memory + np.array([0.0, 0.0, dt])
     dx, dy = old[:, 0] - x, old[:, 1] - y
     fx, fy = c * dx + si * dy, -si * dx + c * dy  # platform frame
     out_of_view = fx <= robot.LASER_MOUNT[0]  # behind the laser: outside its front half-plane
-    blind = old[out_of_view & (np.hypot(fx, fy) < s.blind_memory_range) & (old[:, 2] <= s.blind_memory_s)]
-    near = np.hypot(seen_xy[:, 0] - x, seen_xy[:, 1] - y) < s.blind_memory_range
-    fresh = np.column_stack([seen_xy[near], np.zeros(int(near.sum()))])
-    return blind, np.vstack([blind, fresh])[-BLIND_MEMORY_MAX:]
+    keep = out_of_view & (np.hypot(fx, fy) < s.blind_memory_range) & (old[:, 2] <= s.blind_memory_s)
+    near = seen[np.hypot(seen[:, 0], seen[:, 1]) < s.blind_memory_range]
+    fresh = np.column_stack([x + c * near[:, 0] - si * near[:, 1], y + si * near[:, 0] + c * near[:, 1],
+                             np.zeros(len(near))])
+    return np.column_stack([fx[keep], fy[keep]]), np.vstack([old[keep], fresh])[-BLIND_MEMORY_MAX:]
 
 
 class TickInputs(NamedTuple):
@@ -120,17 +124,15 @@ def _command(state: ControlState, v_des: float, yaw_des: float, dt: float, s: Co
     return _ramp(state.v_out, v_des, s.a_max * dt), _ramp(state.yaw_out, yaw_des, s.yaw_acc_max * dt)
 
 
-def travel_to_contact(d: np.ndarray, bearing: np.ndarray, radius: float) -> float:
+def travel_to_contact(ahead: np.ndarray, side: np.ndarray, radius: float) -> float:
     """Forward travel [m] until a footprint circle of ``radius`` touches the nearest obstacle point.
 
-    Points at centre distance r = FOOTPRINT_RADIUS + d and bearing b (from the heading): driving
-    straight, the circle meets one when r cos b - sqrt(radius^2 - (r sin b)^2) is travelled, if
-    |r sin b| < radius and the point is ahead. A point already inside the circle and ahead gives
-    0; points beside the swept band or behind never stop forward motion. inf when nothing is hit.
+    Points (ahead, side) in the platform frame, from its origin: driving straight, the circle
+    meets one when ahead - sqrt(radius^2 - side^2) is travelled, if |side| < radius and the point
+    is ahead. A point already inside the circle and ahead gives 0; points beside the swept band or
+    behind never stop forward motion. inf when nothing is hit.
     """
-    r = robot.FOOTPRINT_RADIUS + np.asarray(d, dtype=float)
-    ahead = r * np.cos(bearing)
-    side = r * np.sin(bearing)
+    ahead, side = np.asarray(ahead, dtype=float), np.asarray(side, dtype=float)
     hit = (np.abs(side) < radius) & (ahead > 0.0)
     if not hit.any():
         return math.inf
@@ -198,12 +200,10 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     w_mobile = min(1.0, abs(float(inputs.weights["w_mobile"])))  # Eq. 1
     v_des, yaw_des = w_mobile * res.v, w_mobile * res.phi_dot
     r_obs = robot.FOOTPRINT_RADIUS + obs.d
-    seen_xy = np.column_stack([x + r_obs * np.cos(obs.psi), y + r_obs * np.sin(obs.psi)])
-    blind, memory = update_blind_memory(state.blind, seen_xy, (x, y, theta), dt, s)
-    bx, by = blind[:, 0] - x, blind[:, 1] - y
-    d_guard = np.concatenate([obs.d, np.hypot(bx, by) - robot.FOOTPRINT_RADIUS])
-    b_guard = np.concatenate([obs.bearing, np.arctan2(by, bx) - theta])
-    travel = travel_to_contact(d_guard, b_guard, robot.FOOTPRINT_RADIUS + s.stop_margin)
+    seen = np.column_stack([r_obs * np.cos(obs.bearing), r_obs * np.sin(obs.bearing)])  # platform frame
+    blind, memory = update_blind_memory(state.blind, seen, (x, y, theta), dt, s)
+    guard = np.vstack([seen, blind])
+    travel = travel_to_contact(guard[:, 0], guard[:, 1], robot.FOOTPRINT_RADIUS + s.stop_margin)
     v_safe = math.sqrt(2.0 * s.a_max * travel) if math.isfinite(travel) else math.inf
     v_des = min(v_des, v_safe)
     v_out, yaw_out = _command(state, v_des, yaw_des, dt, s)
@@ -217,7 +217,7 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
         "rho": res.rho, "phi": theta, "phi_dot": res.phi_dot, "v": res.v, "psi_tar": psi_tar, "d_tar": d_tar,
         "n_obstacles": int(obs.d.size), "d_obs_min": d_min, "w_mobile": w_mobile,
         "v_cmd": v_out, "yaw_cmd": yaw_out, "v_safe": v_safe if math.isfinite(v_safe) else -1.0,
+        "n_blind": len(blind),
     }
-    telemetry["n_blind"] = int(len(blind))
     return TickResult(ControlState(res.state, v_out, yaw_out, memory), {"u_left": u_left, "u_right": u_right},
                       telemetry, "run")

@@ -21,6 +21,7 @@ from shared import robot
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.exceptions import DynamicsError, ShapeError
 from shared.dynamics.params import PlatformParams
+from shared.geometry import on_the_way
 
 TARGET, OBSTACLE = 0, 1
 _TWO_PI = 2.0 * math.pi
@@ -107,10 +108,8 @@ def closest_obstacle_on_the_way(d, psi, psi_tar: float, d_tar: float, p: Platfor
         return math.inf
     rel = np.asarray(psi, dtype=float) - psi_tar
     r = p.sigma_radius + d  # from the platform origin
-    along, lateral = r * np.cos(rel), r * np.sin(rel)
-    beyond = np.clip(along - max(d_tar, 0.0), 0.0, None)
-    on_the_way = (along >= 0.0) & (np.hypot(beyond, lateral) < p.sigma_radius + p.safety_distance)
-    return float(d[on_the_way].min()) if on_the_way.any() else math.inf
+    way = on_the_way(r * np.cos(rel), r * np.sin(rel), d_tar, p.sigma_radius + p.safety_distance)
+    return float(d[way].min()) if way.any() else math.inf
 
 
 class PlatformCompetition(NamedTuple):

@@ -23,7 +23,7 @@ import numpy as np
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.exceptions import DynamicsError, ShapeError
 from shared.dynamics.params import ToolParams
-from shared.geometry import pose_error
+from shared.geometry import on_the_way, pose_error
 
 TARGET, OBSTACLE = 0, 1
 _EPS = 1e-9
@@ -149,9 +149,8 @@ def closest_tool_obstacle_on_the_way(n: np.ndarray, dist: np.ndarray, to_target:
     u = to_target / d_tar
     along = -(n @ u)  # the obstacle point is at -n from the tool
     lateral = np.sqrt(np.maximum(dist * dist - along * along, 0.0))
-    beyond = np.clip(along - d_tar, 0.0, None)
-    on_the_way = (along >= 0.0) & (np.hypot(beyond, lateral) < p.path_radius)
-    return float(dist[on_the_way].min()) if on_the_way.any() else math.inf
+    way = on_the_way(along, lateral, d_tar, p.path_radius)
+    return float(dist[way].min()) if way.any() else math.inf
 
 
 def tool_competition(d_tar: float, dist_min: float, rho: float, has_target: bool, p: ToolParams) -> ToolCompetition:

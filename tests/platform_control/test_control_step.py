@@ -110,21 +110,27 @@ def test_braking_guard_keeps_the_stopping_distance():
         assert motion(r)[1] <= math.sqrt(2 * robot.A_MAX * (0.5 - S.stop_margin)) + 1e-9
 
 
+def _travel(d, bearing, g):
+    """travel_to_contact for points given as clearance d from the footprint and bearing."""
+    r = robot.FOOTPRINT_RADIUS + np.asarray(d, dtype=float)
+    return travel_to_contact(r * np.cos(bearing), r * np.sin(bearing), g)
+
+
 def test_travel_to_contact_by_hand():
     R = robot.FOOTPRINT_RADIUS
     g = R + 0.05
     # straight ahead at clearance 0.5: contact after 0.5 - 0.05 m
-    assert travel_to_contact(np.array([0.5]), np.array([0.0]), g) == pytest.approx(0.45)
+    assert _travel(np.array([0.5]), np.array([0.0]), g) == pytest.approx(0.45)
     # a point at centre distance r, bearing b: by the circle-line formula
     r, b = 1.0, math.radians(20.0)
     expected = r * math.cos(b) - math.sqrt(g ** 2 - (r * math.sin(b)) ** 2)
-    assert travel_to_contact(np.array([r - R]), np.array([b]), g) == pytest.approx(expected)
+    assert _travel(np.array([r - R]), np.array([b]), g) == pytest.approx(expected)
     # beside the swept band, behind, or nothing: free
-    assert travel_to_contact(np.array([0.1]), np.array([math.radians(80.0)]), g) == math.inf  # r sin b = 0.49 > g
-    assert travel_to_contact(np.array([0.01]), np.array([math.radians(120.0)]), g) == math.inf
-    assert travel_to_contact(np.zeros(0), np.zeros(0), g) == math.inf
+    assert _travel(np.array([0.1]), np.array([math.radians(80.0)]), g) == math.inf  # r sin b = 0.49 > g
+    assert _travel(np.array([0.01]), np.array([math.radians(120.0)]), g) == math.inf
+    assert _travel(np.zeros(0), np.zeros(0), g) == math.inf
     # already within the margin and ahead: stop
-    assert travel_to_contact(np.array([0.02]), np.array([math.radians(70.0)]), g) == 0.0
+    assert _travel(np.array([0.02]), np.array([math.radians(70.0)]), g) == 0.0
 
 
 def _ranges_with_point(fx, fy, n=181):
