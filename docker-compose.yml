@@ -87,16 +87,25 @@ services:
 
   coordinator:
     <<: *mobman
-    command: python -m services.coordinator --out /runs/${MOBMAN_RUN:-latest} --exit-when-done
-    # A finished mission exits 0 or 1 (task failed): neither is restarted,
-    # a restarted coordinator would start the mission over.
+    command: python -m services.coordinator
+    # a restarted coordinator would start the mission over
+    restart: "no"
+    healthcheck:
+      <<: *alive-check
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "coordinator"]
+
+  evaluator:
+    <<: *mobman
+    # Listens to the run and writes its outputs; exits 0 (success) or 1 (failed
+    # mission) once the mission is done: `docker-compose up --exit-code-from evaluator`.
+    command: python -m shared.cli evaluate --out /runs/${MOBMAN_RUN:-latest} --exit-when-done
     restart: "no"
     user: "${MOBMAN_UID:-0}:${MOBMAN_GID:-0}"
     volumes:
       - ./runs:/runs              # metrics.json, timeline.csv, weights.png, trajectory.png
     healthcheck:
       <<: *alive-check
-      test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "coordinator"]
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "evaluate"]
 
   sim:
     <<: *mobman
@@ -104,7 +113,7 @@ services:
     # so the mission clock starts when the whole chain is up.
     command: >-
       python -m sim
-      --wait-for localization,perception,platform_control,arm_control,coordinator
+      --wait-for localization,perception,platform_control,arm_control,coordinator,evaluate
       --start-timeout 180
     # a restarted simulator would be a different world: the run is void instead
     restart: "no"
@@ -123,6 +132,8 @@ services:
       arm_control:
         condition: service_started
       coordinator:
+        condition: service_started
+      evaluator:
         condition: service_started
     healthcheck:
       <<: *alive-check

@@ -19,13 +19,14 @@ import os
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
 
 import zenoh
 
 from shared import codec, messages
 from shared.exceptions import DecodeError, MessageError, SettingsError
+from shared.transport import Transport, ZenohTransport
 
 log = logging.getLogger("mobman.bus")
 
@@ -33,6 +34,8 @@ DEFAULT_ROBOT = "mm1"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 2000  # a killed session's tokens vanish within this (zenoh's default is 10 s)
 MODES = ("peer", "client", "router")
+# Keys whose publishers block rather than drop under congestion (see Bus.blocking).
+BLOCKING_PREFIXES = ("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/", "telemetry/")
 
 
 def _split(value: str | None) -> list[str]:
@@ -148,37 +151,32 @@ MessageCallback = Callable[[str, dict], None]
 
 
 class Bus:
-    """A Zenoh session bound to one robot's key space. Use it as a context manager."""
+    """A session bound to one robot's key space. Use it as a context manager.
 
-    def __init__(self, settings: BusSettings, name: str = "client"):
+    The transport is Zenoh unless one is given (``shared.transport.MemoryHub``
+    for unit tests of the runtime).
+    """
+
+    def __init__(self, settings: BusSettings, name: str = "client", transport: Transport | None = None):
         self.settings = settings
         self.name = name
         self.prefix = settings.prefix()
         self.drops = DropCounter(logging.getLogger(f"mobman.{name}"))
-        self._session: zenoh.Session | None = None
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._transport = transport
         self._seq: Counter[str] = Counter()
         self._pub_lock = threading.Lock()
-        self._entities: list = []
         self._attachment = name.encode()
 
     # -- lifecycle ------------------------------------------------------------
     def open(self) -> "Bus":
-        self._session = zenoh.open(self.settings.zenoh_config())
+        if self._transport is None:
+            self._transport = ZenohTransport(self.settings.zenoh_config())
+        self._transport.open()
         return self
 
     def close(self) -> None:
-        if self._session is None:
-            return
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass  # already gone with its session
-        self._entities.clear()
-        self._publishers.clear()
-        session, self._session = self._session, None
-        session.close()
+        if self._transport is not None:
+            self._transport.close()
 
     def __enter__(self) -> "Bus":
         return self.open()
@@ -188,9 +186,10 @@ class Bus:
 
     @property
     def session(self) -> zenoh.Session:
-        if self._session is None:
-            raise RuntimeError("bus is not open")
-        return self._session
+        """The Zenoh session (for tools that need raw Zenoh: monitor, record, replay)."""
+        if not isinstance(self._transport, ZenohTransport):
+            raise RuntimeError("bus is not open on Zenoh")
+        return self._transport.session
 
     def key(self, suffix: str) -> str:
         return f"{self.prefix}/{suffix}"
@@ -199,23 +198,12 @@ class Bus:
         return key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
 
     # -- publishing -----------------------------------------------------------
-    def _publisher(self, suffix: str) -> zenoh.Publisher:
-        pub = self._publishers.get(suffix)
-        if pub is None:
-            # Everything a control loop or the run's timeline is built from blocks rather than
-            # drops under congestion: a lockstep run must not depend on what a loaded machine
-            # lost (the timeline's controller weights come from telemetry/). Only health/ drops.
-            control = suffix.startswith(("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/",
-                                         "telemetry/"))
-            pub = self.session.declare_publisher(
-                self.key(suffix),
-                encoding=zenoh.Encoding.APPLICATION_MSGPACK if hasattr(zenoh.Encoding, "APPLICATION_MSGPACK") else None,
-                congestion_control=zenoh.CongestionControl.BLOCK if control else zenoh.CongestionControl.DROP,
-                express=True,
-            )
-            self._publishers[suffix] = pub
-            self._entities.append(pub)
-        return pub
+    @staticmethod
+    def blocking(suffix: str) -> bool:
+        """Everything a control loop or the run's timeline is built from blocks rather than
+        drops under congestion: a lockstep run must not depend on what a loaded machine
+        lost (the timeline's controller weights come from telemetry/). Only health/ drops."""
+        return suffix.startswith(BLOCKING_PREFIXES)
 
     def next_seq(self, suffix: str) -> int:
         with self._pub_lock:
@@ -240,20 +228,21 @@ class Bus:
         return out
 
     def publish_bytes(self, suffix: str, payload: bytes) -> None:
-        self._publisher(suffix).put(payload, attachment=self._attachment)
+        if self._transport is None:
+            raise RuntimeError("bus is not open")
+        self._transport.put(self.key(suffix), payload, self.blocking(suffix), self._attachment)
 
     # -- subscribing ----------------------------------------------------------
     def subscribe(self, suffix: str, callback: MessageCallback, validate: bool = True):
         """Subscribe to one key (or a key expression) under the robot's prefix.
 
         ``callback(suffix, msg)`` gets only valid, decoded messages; it runs on a
-        zenoh thread and must be short.
+        transport thread and must be short.
         """
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            key_suffix = self.suffix(str(sample.key_expr))
+        def on_payload(key: str, payload: bytes) -> None:
+            key_suffix = self.suffix(key)
             try:
-                payload = sample.payload.to_bytes()
                 if len(payload) > messages.MAX_PAYLOAD_BYTES:
                     raise MessageError("too_large", f"{len(payload)} bytes")
                 msg = codec.decode(payload)
@@ -264,32 +253,28 @@ class Bus:
                 return
             try:
                 callback(key_suffix, msg)
-            except Exception:  # a bug in a callback must not kill the zenoh thread
+            except Exception:  # a bug in a callback must not kill the transport's thread
                 log.exception("subscriber callback failed for %s", key_suffix)
                 self.drops.drop("callback_error", "see log", key_suffix)
 
-        sub = self.session.declare_subscriber(self.key(suffix), on_sample)
-        self._entities.append(sub)
-        return sub
+        if self._transport is None:
+            raise RuntimeError("bus is not open")
+        return self._transport.subscribe(self.key(suffix), on_payload)
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]):
-        """Subscribe to any key expression (not prefixed), with undecoded samples."""
-        sub = self.session.declare_subscriber(key_expr, callback)
-        self._entities.append(sub)
-        return sub
+        """Subscribe to any key expression (not prefixed), with undecoded Zenoh samples."""
+        if not isinstance(self._transport, ZenohTransport):
+            raise RuntimeError("bus is not open on Zenoh")
+        return self._transport.subscribe_samples(key_expr, callback)
 
     # -- liveliness -----------------------------------------------------------
     def declare_token(self, suffix: str):
-        token = self.session.liveliness().declare_token(self.key(suffix))
-        self._entities.append(token)
-        return token
+        if self._transport is None:
+            raise RuntimeError("bus is not open")
+        return self._transport.declare_token(self.key(suffix))
 
     def watch_liveliness(self, suffix_expr: str, on_change: Callable[[str, bool], None]):
         """Call ``on_change(suffix, alive)`` for every token matching, including those already present."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            on_change(self.suffix(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT)
-
-        sub = self.session.liveliness().declare_subscriber(self.key(suffix_expr), on_sample, history=True)
-        self._entities.append(sub)
-        return sub
+        if self._transport is None:
+            raise RuntimeError("bus is not open")
+        return self._transport.watch_tokens(self.key(suffix_expr), lambda key, alive: on_change(self.suffix(key), alive))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
-from typing import Iterable
+from collections.abc import Iterable
 
 
 class ThreadedEmulator:

@@ -29,3 +29,11 @@ class MessageError(MobmanError):
 
 class SettingsError(MobmanError):
     """A setting (config file, environment variable, option) is invalid."""
+
+
+class ScanError(MobmanError, ValueError):
+    """A laser scan that cannot be used (non-finite ranges, bad geometry, too few points): what was expected, what came."""
+
+
+class GeometryError(MobmanError, ValueError):
+    """A pose or object that makes the marker geometry undefined (camera inside the object, behind the camera)."""

@@ -10,8 +10,9 @@ be drawn from any thread.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -205,6 +206,7 @@ def _draw_map(ax, scenario) -> None:
         a, b = np.asarray(wall.start, dtype=float), np.asarray(wall.end, dtype=float)
         ax.plot([a[0], b[0]], [a[1], b[1]], color="black", linewidth=2.5, solid_capstyle="round")
     for obstacle in getattr(scenario, "obstacles", []):
+        patch: Circle | Polygon
         if obstacle.shape == "circle":
             patch = Circle(tuple(np.asarray(obstacle.center, dtype=float)[:2]), float(obstacle.radius))
         elif obstacle.shape == "box":

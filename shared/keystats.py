@@ -30,7 +30,7 @@ class KeyStats(NamedTuple):
     window is empty); age_s: time since the last sample [s] (inf if none).
     """
 
-    count: int
+    count: int  # type: ignore[assignment]  # the field shadows tuple.count on purpose: it is the sample count
     total: int
     rate_hz: float
     bandwidth_Bps: float

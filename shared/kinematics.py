@@ -66,7 +66,7 @@ def _chain(q) -> tuple[list[float], list[tuple[float, ...]]]:
         flat += (x0, y0, z0, p0, x1, y1, z1, p1, x2, y2, z2, p2, 0.0, 0.0, 0.0, 1.0)
     off = robot.TOOL_OFFSET  # the tool centre point: the flange moved along its z axis
     flat += (x0, y0, z0, p0 + off * z0, x1, y1, z1, p1 + off * z1, x2, y2, z2, p2 + off * z2, 0.0, 0.0, 0.0, 1.0)
-    return flat, joints
+    return flat, joints  # type: ignore[return-value]  # six floats per joint: (z, p)
 
 
 def joint_frames(q) -> np.ndarray:

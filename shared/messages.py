@@ -1,4 +1,4 @@
-"""Schemas of the public keys (DESIGN §3) and their validation on receipt.
+"""Schemas of the public keys (docs/messages.md) and their validation on receipt.
 
 A schema lists the minimum fields of a key with their kind, shape and sane
 range. ``validate`` checks a decoded map against it and returns a copy in which
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared import keys
 from shared.exceptions import MessageError
 
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # the largest legitimate message is a camera frame (~230 kB)
@@ -49,12 +50,12 @@ HEADER = {
 }
 
 SCHEMAS: dict[str, dict[str, Field]] = {
-    "clock": {
+    keys.CLOCK: {
         "tick": F("int", lo=0),
         "dt": F("float", lo=1e-4, hi=10.0),
         "mode": F("str"),
     },
-    "sensor/odom": {
+    keys.ODOM: {
         "v_left": F("float", lo=-SPEED, hi=SPEED),
         "v_right": F("float", lo=-SPEED, hi=SPEED),
         "dist_left": F("float", lo=-BIG, hi=BIG),
@@ -62,28 +63,28 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         "yaw_rate": F("float", lo=-SPEED, hi=SPEED),
         "pitch": F("float", lo=-math.pi, hi=math.pi),
     },
-    "sensor/scan": {
+    keys.SCAN: {
         "ranges": F("array", (-1,), lo=0.0, hi=1000.0),
         "angle_min": F("float", lo=-2 * math.pi, hi=2 * math.pi),
         "angle_increment": F("float", lo=1e-5, hi=1.0),
         "range_max": F("float", lo=0.1, hi=1000.0),
     },
-    "sensor/joints": {
+    keys.JOINTS: {
         "q": F("array", (7,), lo=-2 * math.pi, hi=2 * math.pi),
         "qd": F("array", (7,), lo=-SPEED, hi=SPEED),
     },
-    "sensor/camera": {
+    keys.CAMERA: {
         "width": F("int", lo=1, hi=4096),
         "height": F("int", lo=1, hi=4096),
         "encoding": F("str"),
         "data": F("bytes"),
         "K": F("array", (3, 3), lo=-1e5, hi=1e5),
     },
-    "sensor/gripper": {
+    keys.GRIPPER: {
         "opening": F("float", lo=0.0, hi=1.0),
         "holding": F("str", nullable=True),
     },
-    "state/pose": {
+    keys.POSE: {
         "x": F("float", lo=-BIG, hi=BIG),
         "y": F("float", lo=-BIG, hi=BIG),
         "theta": F("float", lo=-4 * math.pi, hi=4 * math.pi),
@@ -91,37 +92,41 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         "lines_matched": F("int", lo=0),
         "tracking": F("bool", optional=True),
     },
-    "perception/marker": {
+    keys.MARKER: {
         "visible": F("bool"),
         "u": F("float", lo=-1e5, hi=1e5),
         "v": F("float", lo=-1e5, hi=1e5),
         "area": F("float", lo=0.0, hi=1e8),
         "twist": F("array", (3,), lo=-SPEED, hi=SPEED),
     },
-    "coord/weights": {
+    keys.WEIGHTS: {
         "w_mobile": F("float", lo=-1.0, hi=1.0),
         "w_acquisition": F("float", lo=-1.0, hi=1.0),
         "w_retract": F("float", lo=-1.0, hi=1.0),
     },
-    "coord/plan": {
+    keys.PLAN: {
         "phase": F("str"),
         "task": F("int", lo=-1, nullable=True),
         "platform_target": F("array", (2,), lo=-BIG, hi=BIG, nullable=True),
         "tool_target": F("array", (4, 4), lo=-BIG, hi=BIG, nullable=True),
         "visual_servo": F("bool"),
         "stop": F("bool", optional=True),
+        "stop_reason": F("str", optional=True),
+        "task_name": F("str", optional=True, nullable=True),
+        # one map per task: pick, picked, placed, failed, retries
+        "tasks": F("any", optional=True),
     },
-    "cmd/wheels": {
+    keys.CMD_WHEELS: {
         "u_left": F("float", lo=-SPEED, hi=SPEED),
         "u_right": F("float", lo=-SPEED, hi=SPEED),
     },
-    "cmd/arm": {
+    keys.CMD_ARM: {
         "qd": F("array", (7,), lo=-SPEED, hi=SPEED),
     },
-    "cmd/gripper": {
+    keys.CMD_GRIPPER: {
         "close": F("bool"),
     },
-    "truth/state": {
+    keys.TRUTH_STATE: {
         "x": F("float", lo=-BIG, hi=BIG),
         "y": F("float", lo=-BIG, hi=BIG),
         "theta": F("float", lo=-BIG, hi=BIG),
@@ -129,18 +134,13 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         "holding": F("str", nullable=True),
         "collision": F("bool"),
     },
-    "truth/events": {
+    keys.TRUTH_EVENTS: {
         "kind": F("str"),
     },
 }
 
 # Free-form keys: any map of finite numbers, strings, bools, lists and maps.
 FREE_FORM_PREFIXES = ("health/", "telemetry/", "alive/")
-
-
-def schema_for(key_suffix: str) -> dict[str, Field] | None:
-    """The schema of a key suffix (``sensor/odom``), or None for a free-form key."""
-    return SCHEMAS.get(key_suffix)
 
 
 def _check_number(name: str, value, spec: Field) -> float | int:
@@ -249,14 +249,7 @@ def validate(key_suffix: str, msg: dict) -> dict:
                     continue
                 raise MessageError("missing_field", f"{key_suffix}: {name} is missing")
             out[name] = _check_field(f"{key_suffix}.{name}", msg[name], spec)
-    if key_suffix == "sensor/camera":
+    if key_suffix == keys.CAMERA:
         _check_camera(out)
     return out
 
-
-def is_valid(key_suffix: str, msg: dict) -> bool:
-    try:
-        validate(key_suffix, msg)
-    except MessageError:
-        return False
-    return True

@@ -24,9 +24,10 @@ import os
 import queue
 import struct
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterator, NamedTuple
+from typing import IO, NamedTuple
 
 import msgpack
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
@@ -303,7 +304,7 @@ def iter_messages(path: str | Path, metadata_out: dict | None = None) -> Iterato
             raise NotARecording(f"{path}: not an MCAP file (bad magic)")
         fh.seek(0)
         # record_size_limit = the file size: a corrupt length can never make the reader allocate more.
-        reader = StreamReader(_ExactReader(fh), validate_crcs=True, record_size_limit=size)
+        reader = StreamReader(_ExactReader(fh), validate_crcs=True, record_size_limit=size)  # type: ignore[arg-type]  # a reader with read()
         channels: dict[int, str] = {}
         count = 0
         records = reader.records

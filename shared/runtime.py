@@ -1,15 +1,20 @@
-"""The service runtime: the base every service runs on.
-
-Two layers:
+"""The process runtime: one lifecycle for every mobman process.
 
 * ``Node``: a bus session plus what every process on the robot owes the others:
   the liveliness token ``alive/<name>``, ``health/<name>`` at 1 Hz, structured
-  logging, and a clean stop on SIGINT/SIGTERM. The simulator and the hardware
-  bridges drive their own loops on a Node.
-* ``Service``: a controller whose work is one ``step(ctx)`` per control tick,
+  logging, and a clean stop on SIGINT/SIGTERM.
+* ``Process``: the lifecycle that ``main_for`` drives for the controllers, the
+  simulator and the hardware bridges alike (nav2's configure / activate /
+  run): ``__init__(settings)`` configures (a ``MobmanError`` refuses the start
+  with exit 2), ``activate(node)`` declares subscriptions, the runtime then
+  announces ``alive/<name>``, ``run(node)`` works until the node stops and
+  ``deactivate()`` cleans up.
+* ``Service``: a ``Process`` whose work is one ``step(ctx)`` per control tick,
   triggered in lockstep by the simulator's ``clock`` (every declared input
   stamped with the tick) or periodically in real time (latest inputs, with age
   limits). See docs/internals.md.
+* ``TickInbox``: messages by key and tick as the subscriber callbacks store
+  them; the services' inputs and the simulator's commands both wait on one.
 """
 
 from __future__ import annotations
@@ -23,16 +28,22 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Any
 
 import numpy as np
 
+from shared import keys
 from shared.bus import Bus, BusSettings, add_bus_arguments, bus_settings_from_args
 from shared.exceptions import MessageError, MobmanError, SettingsError
+from shared.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
 
 TIME_MODES = ("lockstep", "realtime")
-ABSENT_WAIT_S = 0.05  # s, lockstep wait for an input that already missed a timeout
+# Lockstep: an input (or command) that missed a whole timeout is waited for only this
+# long from then on, until it shows up again, so a dead producer costs one timeout and
+# not one per tick (the controllers then ramp down quickly).
+ABSENT_WAIT_S = 0.05  # s
 HEALTH_PERIOD_S = 1.0
 
 
@@ -69,8 +80,8 @@ class Health:
     """Loop statistics for ``health/<service>``: rate, compute p50/p99, misses, counters."""
 
     def __init__(self, window: int = 1000):
-        self._compute = deque(maxlen=window)
-        self._steps = deque(maxlen=window)
+        self._compute: deque[float] = deque(maxlen=window)
+        self._steps: deque[float] = deque(maxlen=window)
         self.deadline_misses = 0
         self.counters: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -120,6 +131,9 @@ class Settings:
     log_level: str = "info"
     seed: int = 0
     args: argparse.Namespace = field(default_factory=argparse.Namespace)
+    # The run's scenario, loaded and validated once by main_for for processes that need it.
+    scenario: Scenario | None = None
+    scenario_path: str | None = None
 
     def __post_init__(self):
         if self.time_mode not in TIME_MODES:
@@ -130,10 +144,13 @@ class Settings:
             raise SettingsError("lockstep timeout must be positive")
 
 
-def build_parser(name: str, add_arguments=None, description: str | None = None) -> argparse.ArgumentParser:
+def build_parser(name: str, add_arguments=None, description: str | None = None,
+                 needs_scenario: bool = False) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=f"mobman service {name}", description=description)
     add_bus_arguments(parser)
     g = parser.add_argument_group("runtime")
+    if needs_scenario:
+        g.add_argument("--scenario", help="scenario TOML file (env MOBMAN_SCENARIO; default: the bundled paper scenario)")
     g.add_argument("--time-mode", choices=TIME_MODES, help="lockstep (follow the sim clock) or realtime (env MOBMAN_TIME_MODE)")
     g.add_argument("--rate", type=float, help="control rate in Hz for realtime (env MOBMAN_RATE, default 20)")
     g.add_argument("--lockstep-timeout", type=float, help="s to wait for a tick's inputs before stepping with them stale (default 1.0)")
@@ -153,10 +170,10 @@ def _defaults_from_env(parser: argparse.ArgumentParser, own: argparse.ArgumentPa
     for action in own._actions:
         if not action.option_strings or action.dest == "help":
             continue
-        value = env.get("MOBMAN_" + action.dest.upper())
+        value: Any = env.get("MOBMAN_" + action.dest.upper())
         if value is None:
             continue
-        if action.type is not None:
+        if callable(action.type):
             try:
                 value = action.type(value)
             except (TypeError, ValueError) as exc:
@@ -177,7 +194,19 @@ def settings_from_args(name: str, args: argparse.Namespace, env: Mapping[str, st
         log_level=args.log_level or env.get("MOBMAN_LOG_LEVEL", "info"),
         seed=args.seed if args.seed is not None else int(env.get("MOBMAN_SEED", 0)),
         args=args,
+        scenario_path=getattr(args, "scenario", None) or env.get("MOBMAN_SCENARIO") or None,
     )
+
+
+def load_run_scenario(settings: Settings) -> Settings:
+    """Load and validate the scenario of the run (``--scenario``, else the bundled paper scenario).
+
+    Raises ScenarioError (a MobmanError: the process refuses to start with exit 2).
+    """
+    path = settings.scenario_path or str(DEFAULT_SCENARIO)
+    settings.scenario_path = path
+    settings.scenario = load_scenario(path)
+    return settings
 
 
 # --- node -----------------------------------------------------------------------
@@ -188,11 +217,12 @@ class Node:
     ``health/<name>``. ``stopping`` is set by SIGINT/SIGTERM.
     """
 
-    def __init__(self, settings: Settings, health_extra=None, install_signals: bool = True, announce: bool = True):
+    def __init__(self, settings: Settings, health_extra=None, install_signals: bool = True, announce: bool = True,
+                 bus_factory=None):
         self.settings = settings
         self.name = settings.name
         self.log = logging.getLogger(f"mobman.{self.name}")
-        self.bus = Bus(settings.bus, name=self.name)
+        self.bus = bus_factory(settings.bus, self.name) if bus_factory is not None else Bus(settings.bus, name=self.name)
         self.health = Health()
         self.stopping = threading.Event()
         self._health_extra = health_extra
@@ -205,7 +235,7 @@ class Node:
         """Declare ``alive/<name>``. Do it once subscriptions are in place, so that
         whoever sees the token can rely on the node hearing it."""
         if self._token is None:
-            self._token = self.bus.declare_token(f"alive/{self.name}")
+            self._token = self.bus.declare_token(keys.alive(self.name))
 
     def __enter__(self) -> "Node":
         if self._install_signals and threading.current_thread() is threading.main_thread():
@@ -243,10 +273,98 @@ class Node:
     def _health_loop(self) -> None:
         while not self.stopping.wait(HEALTH_PERIOD_S):
             try:
-                self.bus.publish(f"health/{self.name}", self.health_report())
+                self.bus.publish(keys.health(self.name), self.health_report())
             except Exception:  # the bus may be closing under us at shutdown
                 if not self.stopping.is_set():
                     self.log.exception("health publish failed")
+
+
+# --- process --------------------------------------------------------------------------
+class Process:
+    """The lifecycle of every mobman process, driven by ``main_for``.
+
+    ``__init__(settings)`` configures: it builds typed settings and objects and
+    raises a ``MobmanError`` to refuse the start (exit 2). ``activate(node)``
+    declares subscriptions on the open node; the runtime then announces
+    ``alive/<name>``, so whoever sees the token can rely on being heard.
+    ``run(node)`` does the work until ``node.stopping`` is set; ``deactivate()``
+    runs after it, before the session closes.
+    """
+
+    name: str = "process"
+    needs_scenario: bool = False  # main_for loads --scenario into settings.scenario
+    exit_code: int = 0  # what main_for returns after run ends
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        """Add the process's own options (each defaults from MOBMAN_<OPTION>)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def activate(self, node: Node) -> None:
+        """Subscribe and declare what the process needs, before it is announced."""
+
+    def run(self, node: Node) -> None:
+        node.stopping.wait()
+
+    def deactivate(self) -> None:
+        """Clean up after run (the node is still open)."""
+
+    def health_extra(self) -> dict:
+        return {}
+
+
+# --- inbox ------------------------------------------------------------------------------
+class TickInbox:
+    """Messages of declared keys by tick, the latest of each, and who is alive.
+
+    The subscriber callbacks (``on_message``, ``on_alive``) only store and
+    notify; the process loop waits on ``cv``. A key that missed a whole lockstep
+    timeout is ``absent``: it is waited for only ABSENT_WAIT_S until it comes
+    again.
+    """
+
+    def __init__(self, tick_keys):
+        self.cv = threading.Condition()
+        self.by_tick: dict[str, dict[int, dict]] = {k: {} for k in tick_keys}
+        self.latest: dict[str, dict] = {}
+        self.received_at: dict[str, float] = {}
+        self.alive: set[str] = set()
+        self.absent: set[str] = set()
+
+    def on_message(self, key: str, msg: dict) -> None:
+        now = time.monotonic()
+        with self.cv:
+            self.latest[key] = msg
+            self.received_at[key] = now
+            tick = msg.get("tick")
+            if tick is not None and key in self.by_tick:
+                self.by_tick[key][tick] = msg
+            self.absent.discard(key)
+            self.cv.notify_all()
+
+    def on_alive(self, suffix: str, alive: bool) -> None:
+        name = suffix.split("/", 1)[1] if "/" in suffix else suffix
+        with self.cv:
+            (self.alive.add if alive else self.alive.discard)(name)
+            self.cv.notify_all()
+
+    def missing(self, wanted: dict[str, int], waited: float) -> list[str]:
+        """Keys whose message of the wanted tick is not here (absent ones only for ABSENT_WAIT_S). Hold cv."""
+        return [k for k, tick in wanted.items()
+                if tick not in self.by_tick[k] and not (k in self.absent and waited >= ABSENT_WAIT_S)]
+
+    def forget_before(self, key: str, tick: int) -> None:
+        """Drop the buffered messages of key older than tick. Hold cv."""
+        buf = self.by_tick[key]
+        for t in [t for t in buf if t < tick]:
+            del buf[t]
+
+    def clear_ticks(self) -> None:
+        """Forget every buffered tick (the clock restarted). Hold cv."""
+        for buf in self.by_tick.values():
+            buf.clear()
 
 
 # --- service ------------------------------------------------------------------------
@@ -286,18 +404,10 @@ class StepContext:
         return [k for k in self.inputs if k not in self.fresh_keys]
 
 
-class Service:
-    """Base of a controller service. Subclasses set ``name``, ``inputs`` and write ``step``."""
+class Service(Process):
+    """A controller: subclasses set ``name``, ``inputs`` and write ``step``; the runtime triggers it."""
 
-    name: str = "service"
     inputs: dict[str, Input] = {}
-
-    @classmethod
-    def add_arguments(cls, parser) -> None:
-        """Add service-specific options (each defaults from MOBMAN_<OPTION>)."""
-
-    def __init__(self, settings: Settings):
-        self.settings = settings
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
         raise NotImplementedError(f"{type(self).__name__} must implement step")
@@ -306,13 +416,12 @@ class Service:
         """Outputs to send when ``step`` raised: override to command a ramped stop."""
         return {}
 
-    def on_start(self, node: "Node") -> None:
-        """Called once the node is open, before the inputs are subscribed (extra listeners go here)."""
+    def activate(self, node: Node) -> None:
+        self._runner = ServiceRunner(self, node)
+        self._runner.subscribe()
 
-    exit_code: int = 0  # what main_for returns after the loop ends
-
-    def health_extra(self) -> dict:
-        return {}
+    def run(self, node: Node) -> None:
+        self._runner.loop()
 
 
 class ServiceRunner:
@@ -325,96 +434,65 @@ class ServiceRunner:
         self.mode = self.settings.time_mode
         self.period = 1.0 / self.settings.rate
         self.rng = np.random.default_rng(self.settings.seed)
-        self._cv = threading.Condition()
-        self._latest: dict[str, dict] = {}
-        self._received_at: dict[str, float] = {}
-        self._by_tick: dict[str, dict[int, dict]] = {k: {} for k in service.inputs}
+        self.inbox = TickInbox(service.inputs)
         self._pending: deque[tuple[int, float, float, float]] = deque()  # (tick, stamp, dt, arrival)
         self._last_clock: dict | None = None
         self._last_clock_at = 0.0
-        self._alive: set[str] = set()
         self._last_tick_done: int | None = None
         self._step_errors = 0
-        # Inputs that did not come within the lockstep timeout: waited for only
-        # ABSENT_WAIT_S from then on, until they show up again, so a dead producer
-        # costs one timeout and not one per tick (the controllers then ramp down quickly).
-        self._absent: set[str] = set()
 
     # callbacks: store and notify, nothing else
-    def _on_input(self, key: str, msg: dict) -> None:
-        now = time.monotonic()
-        with self._cv:
-            self._latest[key] = msg
-            self._received_at[key] = now
-            tick = msg.get("tick")
-            if tick is not None and key in self._by_tick:
-                self._by_tick[key][tick] = msg
-            self._absent.discard(key)
-            self._cv.notify()
-
     def _on_clock(self, _key: str, msg: dict) -> None:
         now = time.monotonic()
-        with self._cv:
+        with self.inbox.cv:
             if self._last_clock is not None and msg["tick"] < self._last_clock["tick"]:
                 self._reset_ticks()  # the simulator restarted
             self._last_clock = msg
             self._last_clock_at = now
             if self.mode == "lockstep":
                 self._pending.append((msg["tick"], msg["stamp"], msg["dt"], now))
-            self._cv.notify()
-
-    def _on_alive(self, suffix: str, alive: bool) -> None:
-        name = suffix.split("/", 1)[1] if "/" in suffix else suffix
-        with self._cv:
-            (self._alive.add if alive else self._alive.discard)(name)
+            self.inbox.cv.notify_all()
 
     def _reset_ticks(self) -> None:
-        for buf in self._by_tick.values():
-            buf.clear()
+        self.inbox.clear_ticks()
         self._pending.clear()
         self._last_tick_done = None
 
     def subscribe(self) -> None:
         bus = self.node.bus
         for key in self.service.inputs:
-            bus.subscribe(key, self._on_input)
-        bus.subscribe("clock", self._on_clock)
-        bus.watch_liveliness("alive/*", self._on_alive)
+            bus.subscribe(key, self.inbox.on_message)
+        bus.subscribe(keys.CLOCK, self._on_clock)
+        bus.watch_liveliness(keys.ALIVE_ALL, self.inbox.on_alive)
 
     # lockstep ------------------------------------------------------------------
-    def _missing(self, tick: int, waited: float) -> list[str]:
-        """Required inputs of ``tick`` not yet here (absent ones only for ABSENT_WAIT_S)."""
-        out = []
-        for key, spec in self.service.inputs.items():
-            if spec.required and (tick - spec.lag) >= 0 and (tick - spec.lag) not in self._by_tick[key]:
-                if key in self._absent and waited >= ABSENT_WAIT_S:
-                    continue
-                out.append(key)
-        return out
+    def _wanted(self, tick: int) -> dict[str, int]:
+        """The required inputs of ``tick`` and the tick each must be stamped with."""
+        return {key: tick - spec.lag for key, spec in self.service.inputs.items()
+                if spec.required and tick - spec.lag >= 0}
 
     def _lockstep_context(self, tick: int, stamp: float, dt: float) -> StepContext:
+        inbox = self.inbox
         inputs, fresh = {}, set()
         for key, spec in self.service.inputs.items():
             want = tick - spec.lag
-            msg = self._by_tick[key].get(want)
+            msg = inbox.by_tick[key].get(want)
             if msg is not None:
                 fresh.add(key)
             elif not spec.required or want < 0:
-                msg = self._latest.get(key)
+                msg = inbox.latest.get(key)
                 if msg is not None and msg.get("tick") is not None and msg["tick"] >= want - 3:
                     fresh.add(key)
             else:
-                msg = self._latest.get(key)  # stale: the service sees what it had
+                msg = inbox.latest.get(key)  # stale: the service sees what it had
             inputs[key] = msg
-        # forget old ticks
         for key, spec in self.service.inputs.items():
-            buf = self._by_tick[key]
-            for t in [t for t in buf if t < tick - spec.lag - 4]:
-                del buf[t]
-        return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(self._alive), self.rng)
+            inbox.forget_before(key, tick - spec.lag - 4)
+        return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(inbox.alive), self.rng)
 
     def _next_lockstep(self, timeout: float) -> StepContext | None:
-        with self._cv:
+        cv = self.inbox.cv
+        with cv:
             deadline = time.monotonic() + timeout
             while not self.node.stopping.is_set():
                 while self._pending and self._last_tick_done is not None and self._pending[0][0] <= self._last_tick_done:
@@ -422,37 +500,38 @@ class ServiceRunner:
                 if self._pending:
                     tick, stamp, dt, arrival = self._pending[0]
                     waited = time.monotonic() - arrival
-                    missing = self._missing(tick, waited)
+                    missing = self.inbox.missing(self._wanted(tick), waited)
                     if not missing or waited >= self.settings.lockstep_timeout:
                         if missing:
                             self.node.health.count("lockstep_timeouts")
-                            self._absent.update(missing)
+                            self.inbox.absent.update(missing)
                         self._pending.popleft()
                         self._last_tick_done = tick
                         return self._lockstep_context(tick, stamp, dt)
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return None
-                self._cv.wait(min(remaining, 0.02))
+                cv.wait(min(remaining, 0.02))
         return None
 
     # realtime ------------------------------------------------------------------
     def _realtime_context(self) -> StepContext:
         now = time.monotonic()
-        with self._cv:
+        inbox = self.inbox
+        with inbox.cv:
             inputs, fresh = {}, set()
             for key, spec in self.service.inputs.items():
-                msg = self._latest.get(key)
+                msg = inbox.latest.get(key)
                 inputs[key] = msg
                 max_age = spec.max_age if spec.max_age is not None else 3.0 * self.period
-                if msg is not None and now - self._received_at[key] <= max_age:
+                if msg is not None and now - inbox.received_at[key] <= max_age:
                     fresh.add(key)
             clock = self._last_clock
             if clock is not None:
                 tick, stamp = clock["tick"], clock["stamp"] + (now - self._last_clock_at)
             else:
                 tick, stamp = None, time.time()
-            alive = frozenset(self._alive)
+            alive = frozenset(inbox.alive)
         return StepContext(tick, stamp, self.period, "realtime", inputs, frozenset(fresh), alive, self.rng)
 
     # the loop ------------------------------------------------------------------
@@ -478,10 +557,7 @@ class ServiceRunner:
             except (TypeError, ValueError) as exc:
                 self.node.bus.drops.drop("unencodable_output", str(exc), key)
 
-    def run(self) -> None:
-        self.service.on_start(self.node)
-        self.subscribe()
-        self.node.announce()
+    def loop(self) -> None:
         stopping = self.node.stopping
         if self.mode == "lockstep":
             while not stopping.is_set():
@@ -501,46 +577,84 @@ class ServiceRunner:
                     stopping.wait(delay)
 
 
-def main_for(service_cls: type[Service], argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m services.<name>``: settings → objects → loop.
+def main_for(process_cls: type[Process], argv: list[str] | None = None, bus_factory=None) -> int:
+    """Entry point of every process (``python -m services.<name>``, ``python -m sim``).
 
-    Use as ``raise SystemExit(main_for(MyService))``. Exit code 0 after a clean
-    stop, 2 for bad settings or input.
+    Settings → configure → activate → announce → run → deactivate. Use as
+    ``raise SystemExit(main_for(MyProcess))``. Exit code: the process's
+    ``exit_code`` after a clean stop (0 unless it says otherwise), 2 for bad
+    settings, a bad scenario or any other ``MobmanError`` at configuration.
+    ``bus_factory`` (settings, name) -> Bus lets a test run a process on another transport.
     """
-    parser = build_parser(service_cls.name, service_cls.add_arguments, service_cls.__doc__)
-    try:
-        args = parser.parse_args(argv)
-        settings = settings_from_args(service_cls.name, args)
-    except SettingsError as exc:
-        print(f"{service_cls.name}: {exc}", file=sys.stderr)
-        return 2
-    setup_logging(service_cls.name, settings.log_level)
-    try:
-        service = service_cls(settings)
-    except MobmanError as exc:  # bad settings or a bad scenario file: refuse to start
-        logging.getLogger(f"mobman.{service_cls.name}").error("%s", exc)
-        return 2
-    with Node(settings, health_extra=service.health_extra, announce=False) as node:
-        ServiceRunner(service, node).run()
-    return service.exit_code
-
-
-def bridge_main(name: str, add_arguments, device_settings, run, argv: list[str] | None = None,
-                description: str | None = None) -> int:
-    """Entry point of a hardware bridge: runtime and device settings, then ``run(settings, device)``.
-
-    ``device_settings(args)`` builds the device's typed settings (raising
-    SettingsError on a bad value); ``run`` drives the device loop on a Node
-    until SIGINT/SIGTERM. Exit code 0 after a clean stop, 2 for bad settings.
-    """
-    parser = build_parser(name, add_arguments, description)
+    name = process_cls.name
+    parser = build_parser(name, process_cls.add_arguments, process_cls.__doc__, process_cls.needs_scenario)
     try:
         args = parser.parse_args(argv)
         settings = settings_from_args(name, args)
-        device = device_settings(args)
     except SettingsError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 2
     setup_logging(name, settings.log_level)
-    run(settings, device)
-    return 0
+    try:
+        if process_cls.needs_scenario:
+            load_run_scenario(settings)
+        process = process_cls(settings)
+    except ScenarioError as exc:  # one line on stderr, the same from every process
+        print(f"{name}: invalid scenario: {exc}", file=sys.stderr)
+        return 2
+    except MobmanError as exc:  # bad settings: refuse to start
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
+    with Node(settings, health_extra=process.health_extra, announce=False, bus_factory=bus_factory) as node:
+        try:
+            process.activate(node)
+            node.announce()
+            process.run(node)
+        finally:
+            process.deactivate()
+    return process.exit_code
+
+
+# --- hardware bridges -----------------------------------------------------------------
+class DeviceBridge(Process):
+    """A hardware bridge: the device loop runs in its own thread, the node carries Zenoh.
+
+    Subclasses build ``self.device`` (an object with ``run(stopping)`` and
+    ``health()``) in ``__init__`` from their typed settings, subscribe to their
+    command key in ``activate``, and publish readings with ``publish_reading``.
+    """
+
+    thread_name = "device"
+
+    def __init__(self, settings: Settings):
+        super().__init__(settings)
+        self.node: Node | None = None
+        self.device: Any = None  # built by the subclass: run(stopping), health()
+
+    def describe(self) -> str:
+        """One line for the log once the device loop runs."""
+        return self.name
+
+    def activate(self, node: Node) -> None:
+        self.node = node
+
+    def publish_reading(self, key: str, msg: dict, rejected: str) -> None:
+        """Publish a device reading; one beyond its schema is counted as ``<rejected>_<reason>``, never a crash.
+        The node's loop rate is the reading rate."""
+        node = self.node
+        t0 = time.monotonic()
+        try:
+            node.bus.publish(key, msg)
+        except MessageError as exc:
+            node.health.count(f"{rejected}_{exc.reason}")
+        node.health.record_step(time.monotonic() - t0)
+
+    def run(self, node: Node) -> None:
+        thread = threading.Thread(target=self.device.run, args=(node.stopping,), name=self.thread_name, daemon=True)
+        thread.start()
+        node.log.info("%s", self.describe())
+        node.stopping.wait()
+        thread.join(timeout=3.0)
+
+    def health_extra(self) -> dict:
+        return self.device.health() if self.device is not None else {}

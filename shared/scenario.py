@@ -20,22 +20,28 @@ from typing import Any
 
 import numpy as np
 
-from shared import robot
-from shared.geometry import point_segment_distance
+from shared import kinematics, robot
 from shared.exceptions import MobmanError
+from shared.geometry import point_segment_distance
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
 
 # An obstacle without a height is a full-height thing (a pillar, a cupboard) the arm cannot reach over.
 DEFAULT_OBSTACLE_HEIGHT = 2.0  # m
 
+# Walls are this high: the camera draws them so, the arm's obstacles reach this far up.
+WALL_HEIGHT = 2.5  # m
+
+# An object counts as placed within this distance of its place point (the run's evaluation and the sim).
+PLACE_TOLERANCE = 0.05  # m
+
 # A resting object may touch a surface; tops within this distance count as "on" it, not "in" it.
 SURFACE_TOLERANCE = 0.01  # m
 
 # LWR 4 reach from the shoulder (joint 2 axis) to the tool centre point, fully stretched:
-# d3 + d5 + d7 (PROTOCOLS.md DH table) + the gripper's tool offset.
-LWR_SHOULDER_HEIGHT = 0.3105  # m, d1 of the DH table: arm base to the shoulder
-LWR_STRETCHED_REACH = 0.4 + 0.39 + 0.078 + robot.TOOL_OFFSET  # m, = 1.028
+# d3 + d5 + d7 of the DH table (shared/kinematics.py) + the gripper's tool offset.
+LWR_SHOULDER_HEIGHT = float(kinematics.DH_D[0])  # m, d1: arm base to the shoulder
+LWR_STRETCHED_REACH = float(kinematics.DH_D[2] + kinematics.DH_D[4] + kinematics.DH_D[6]) + robot.TOOL_OFFSET  # m, = 1.028
 # Only this fraction of the stretched reach is usable: a straight arm is singular.
 REACH_USE_FRACTION = 0.85
 # The tool must work this far beyond the platform footprint (the grasped object's radius and a margin).
@@ -351,7 +357,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
             loop=r.boolean(t, "loop", p, default=True),
         ))
 
-    objects = []
+    objects: list[GraspObject] = []
     for i, t in enumerate(r.array_of_tables(data, "objects")):
         p = f"objects[{i}]."
         r.no_unknown(t, p, {"name", "position", "radius", "height"})
@@ -404,10 +410,11 @@ def validate_scenario(sc: Scenario) -> None:
     file = sc.path if sc.path is not None else "<scenario>"
     if sc.seed < 0:
         raise ScenarioError(file, "seed", f"must be >= 0, got {sc.seed}")
-    if abs(sc.robot.arm_home).max() > math.radians(170.0):
-        raise ScenarioError(file, "robot.arm_home", "joint outside the LWR limits (±170°)")
-    if np.any(np.abs(sc.robot.arm_home[1::2]) > math.radians(120.0)):
-        raise ScenarioError(file, "robot.arm_home", "joint 2, 4 or 6 outside the LWR limits (±120°)")
+    outside = np.abs(sc.robot.arm_home) > kinematics.JOINT_LIMITS
+    if np.any(outside):
+        j = int(np.argmax(outside))
+        raise ScenarioError(file, "robot.arm_home",
+                            f"joint {j + 1} outside the LWR limits (±{math.degrees(kinematics.JOINT_LIMITS[j]):.0f}°)")
 
     xy = sc.robot.start[:2]
     for i, ob in enumerate(sc.obstacles):

@@ -31,7 +31,7 @@ GRIPPER_CAPSULE = len(LINK_CAPSULES) - 1
 LINK_MASSES = (2.5, 4.0, 3.5, 2.0, 1.5)
 
 
-class ArmState(NamedTuple):
+class SimArmState(NamedTuple):
     """q (7,) rad and qd (7,) rad/s."""
 
     q: np.ndarray
@@ -68,7 +68,7 @@ class VelocityBounds(NamedTuple):
         return np.minimum(lower, upper), upper
 
 
-def velocity_bounds(state: ArmState, dt: float) -> VelocityBounds:
+def velocity_bounds(state: SimArmState, dt: float) -> VelocityBounds:
     """Velocity, acceleration and braking-to-the-position-limit boxes for the next joint speeds."""
     q, qd = state.q, state.qd
     vmax, amax, qmax = kinematics.VELOCITY_LIMITS, kinematics.ACCEL_LIMITS, kinematics.JOINT_LIMITS
@@ -79,7 +79,7 @@ def velocity_bounds(state: ArmState, dt: float) -> VelocityBounds:
     )
 
 
-def step_arm(state: ArmState, qd_cmd, dt: float) -> tuple[ArmState, ArmLimitCounts]:
+def step_arm(state: SimArmState, qd_cmd, dt: float) -> tuple[SimArmState, ArmLimitCounts]:
     """Apply the commanded joint speeds (7,) rad/s for dt s; non-finite entries count as 0.
 
     A clipped joint is counted under the limit that bound it (the tightest box on that side).
@@ -96,7 +96,7 @@ def step_arm(state: ArmState, qd_cmd, dt: float) -> tuple[ArmState, ArmLimitCoun
     binding = np.argmin(boxes, axis=0)  # 0 velocity, 1 acceleration, 2 position
     hits = [int((clipped & (binding == i)).sum()) for i in range(3)]
     q = np.clip(state.q + qd * dt, -kinematics.JOINT_LIMITS, kinematics.JOINT_LIMITS)
-    return ArmState(q, qd), ArmLimitCounts(hits[0], hits[1], hits[2], int(bad.sum()))
+    return SimArmState(q, qd), ArmLimitCounts(hits[0], hits[1], hits[2], int(bad.sum()))
 
 
 def link_points(frames: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ What is drawn (docs/perception.md has the colours and why):
 * circle obstacles as shaded vertical cylinders (pillars);
 * graspable objects as bluish cylinders with a white cap and the **green marker band**
   (``shared.robot.MARKER_BAND_HEIGHT`` high, centred at ``MARKER_HEIGHT_FRACTION`` of the
-  object height), whose outline comes from ``services.perception.marker_geometry`` — the model
+  object height), whose outline comes from ``shared.marker_geometry`` — the model
   perception derives its desired features from;
 * a slight optical blur and Gaussian pixel noise from the caller's seeded generator.
 
@@ -28,11 +28,12 @@ import math
 import cv2
 import numpy as np
 
-from services.perception.marker_geometry import marker_centre, project_points, visible_band_outline
 from shared.geometry import invert
+from shared.marker_geometry import marker_centre, project_points, visible_band_outline
 from shared.robot import CAMERA_HEIGHT, CAMERA_WIDTH, MARKER_BAND_HEIGHT, camera_matrix
+from shared.scenario import WALL_HEIGHT
 
-WALL_HEIGHT = 2.5  # m, walls are drawn this high; above them is the ceiling colour
+# walls are drawn WALL_HEIGHT high (shared.scenario); above them is the ceiling colour
 FLOOR_TILE = 0.5  # m, floor tile edge
 NEAR = 0.01  # m, near clipping plane (camera z)
 NOISE_SIGMA = 3.0  # grey levels, pixel noise (a Fire-i at indoor gain is about this noisy)
@@ -350,7 +351,7 @@ def render_camera(
     if brightness != 1.0:
         image *= np.float32(brightness)
     if BLUR_SIGMA > 0.0:
-        image = cv2.GaussianBlur(image, (0, 0), BLUR_SIGMA)
+        image = cv2.GaussianBlur(image, (0, 0), BLUR_SIGMA)  # type: ignore[assignment]
     if rng is not None:
         image += _noise(rng, image.shape)
     np.clip(image + np.float32(0.5), 0.0, 255.0, out=image)

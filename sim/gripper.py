@@ -7,7 +7,8 @@ The fingers close along the tool y axis; the tool z axis is the approach directi
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 

@@ -1,6 +1,6 @@
 """Segway RMP200 model: differential drive with limits, wheel slip, odometry and balance drift.
 
-Pure math: a ``PlatformState`` and the inputs go in, a new ``PlatformState`` comes out.
+Pure math: a ``SimPlatformState`` and the inputs go in, a new ``SimPlatformState`` comes out.
 Noise is drawn by the caller (``PlatformNoise``) so the model itself has no generator.
 """
 
@@ -54,7 +54,7 @@ class PlatformNoise(NamedTuple):
 
 
 @dataclass(frozen=True)
-class PlatformState:
+class SimPlatformState:
     """True pose (x, y m, theta rad), commanded body speeds after limits (v m/s, omega rad/s),
     odometry (measured wheel speeds v_left/v_right m/s, integrated dist_left/dist_right m,
     yaw_rate rad/s), balance drift (drift m: displacement so far, drift_v m/s) and pitch (rad)."""
@@ -130,9 +130,9 @@ def drift_target(arm_com_x: float, arm_com_x_home: float) -> float:
     return DRIFT_GAIN * (arm_com_x - arm_com_x_home)
 
 
-def step_platform(state: PlatformState, cmd: WheelCommand | None, now: float, dt: float,
+def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float, dt: float,
                   arm_com_x: float, arm_com_x_home: float,
-                  noise: PlatformNoise) -> tuple[PlatformState, LimitCounts]:
+                  noise: PlatformNoise) -> tuple[SimPlatformState, LimitCounts]:
     """Advance the platform by dt (s).
 
     The wheels follow the commanded speeds within the limits plus the balance drift velocity;

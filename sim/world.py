@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared import kinematics, robot
-from shared.scenario import Scenario
+from shared.scenario import PLACE_TOLERANCE, Scenario
 from sim import arm as arm_model
 from sim import collisions
 from sim import gripper as gripper_model
@@ -23,7 +23,6 @@ from sim import platform as platform_model
 # (horizontally): the object is in the gripper's mouth, being grasped.
 GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
 # A task is placed when its object comes to rest this close to the place (DESIGN §6 success).
-PLACE_TOLERANCE = 0.05  # m
 # People do not walk into a robot: a mover whose next step would bring it closer than this to the
 # platform or the arm (seen from above), and closer than it is now, waits for the robot instead.
 # A contact with a mover is therefore always the robot's doing.
@@ -95,8 +94,8 @@ class World:
     """The whole simulated state. Build with ``World.from_scenario``."""
 
     scenario: Scenario
-    platform: platform_model.PlatformState
-    arm: arm_model.ArmState
+    platform: platform_model.SimPlatformState
+    arm: arm_model.SimArmState
     gripper: gripper_model.GripperState
     objects: dict[str, np.ndarray]
     rng: np.random.Generator
@@ -124,8 +123,8 @@ class World:
         q0 = np.clip(sc.robot.arm_home, -kinematics.JOINT_LIMITS, kinematics.JOINT_LIMITS)
         world = cls(
             scenario=sc,
-            platform=platform_model.PlatformState(x, y, theta),
-            arm=arm_model.ArmState(q0.copy(), np.zeros(kinematics.N_JOINTS)),
+            platform=platform_model.SimPlatformState(x, y, theta),
+            arm=arm_model.SimArmState(q0.copy(), np.zeros(kinematics.N_JOINTS)),
             gripper=gripper_model.initial_gripper(),
             objects={o.name: o.position.copy() for o in sc.objects},
             rng=rng if rng is not None else np.random.default_rng(sc.seed),
@@ -247,21 +246,21 @@ class World:
         elif event == "release":
             self.counters.releases += 1
             pos = self.objects[held_before].copy()
-            surfaces = [(lambda p, ob=ob: ob.footprint_distance(p), ob.height) for ob in self.scenario.obstacles]
+            surfaces: list = [(lambda p, ob=ob: ob.footprint_distance(p), ob.height) for ob in self.scenario.obstacles]
             pos[2] = gripper_model.resting_height(pos[:2], float(pos[2]), surfaces)
             self.objects[held_before] = pos
             task = self.open_task(held_before)
-            event = {"kind": "release", "object": held_before, "position": pos.tolist(), "task": task, "t": self.t}
+            released: dict = {"kind": "release", "object": held_before, "position": pos.tolist(), "task": task, "t": self.t}
             if task is not None:
                 error = float(np.linalg.norm(pos - self.scenario.tasks[task].place))
-                event["place_error_m"] = error
+                released["place_error_m"] = error
                 if error <= PLACE_TOLERANCE:
                     self.placed_tasks.add(task)
-                    self.events.append(event)
+                    self.events.append(released)
                     self.events.append({"kind": "placed", "task": task, "object": held_before,
                                         "place_error_m": error, "t": self.t})
                     return
-            self.events.append(event)
+            self.events.append(released)
 
     def open_task(self, name: str) -> int | None:
         """Index of the first task picking ``name`` that is not placed yet (None if there is none)."""

@@ -8,7 +8,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.arm_control.exceptions import ArmConfigError
-from services.arm_control.obstacles import PreparedObstacles, WorldObstacles, no_obstacles, prepare_obstacles
+from services.arm_control.obstacles import (
+    PreparedObstacles,
+    WorldObstacles,
+    no_obstacles,
+    prepare_obstacles,
+)
 from shared import kinematics, robot
 from shared.dynamics import ToolParams
 from shared.ik import SOLVERS, IKParams

@@ -18,9 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from shared.scenario import DEFAULT_OBSTACLE_HEIGHT, Scenario
-
-WALL_HEIGHT = DEFAULT_OBSTACLE_HEIGHT  # m; walls are taller than any arm point, so any value above reach works
+from shared.scenario import WALL_HEIGHT, Scenario
 
 
 class WorldObstacles(NamedTuple):
@@ -46,7 +44,7 @@ class WorldObstacles(NamedTuple):
     spheres: np.ndarray = np.zeros((0, 4))
 
     @property
-    def count(self) -> int:
+    def count(self) -> int:  # type: ignore[override]  # the number of solids, shadowing tuple.count
         return len(self.box_center) + len(self.cyl) + len(self.walls) + int(self.floor) + len(self.spheres)
 
 

@@ -15,10 +15,16 @@ import numpy as np
 from services.arm_control.config import ArmConfig
 from services.arm_control.exceptions import ArmConfigError
 from services.arm_control.obstacles import world_obstacles
-from services.arm_control.step import ArmInputs, ArmState, arm_step, initial_state, ramp_to_stop
+from services.arm_control.step import (
+    ArmInputs,
+    ArmState,
+    arm_step,
+    initial_state,
+    ramp_to_stop,
+)
+from shared import keys
 from shared.ik import SOLVERS
 from shared.runtime import Input, Service, StepContext
-from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 log = logging.getLogger("mobman.arm_control")
 
@@ -40,18 +46,18 @@ def parse_home(text: str) -> np.ndarray:
 
 def arm_inputs(ctx: StepContext) -> ArmInputs:
     """The validated bus messages of this step as plain arrays (None where nothing came)."""
-    joints = ctx.inputs.get("sensor/joints")
-    pose = ctx.inputs.get("state/pose")
-    plan = ctx.inputs.get("coord/plan")
-    weights = ctx.inputs.get("coord/weights")
-    marker = ctx.inputs.get("perception/marker")
-    plan_fresh = plan is not None and ctx.fresh("coord/plan")
-    marker_fresh = marker is not None and ctx.fresh("perception/marker")
+    joints = ctx.inputs.get(keys.JOINTS)
+    pose = ctx.inputs.get(keys.POSE)
+    plan = ctx.inputs.get(keys.PLAN)
+    weights = ctx.inputs.get(keys.WEIGHTS)
+    marker = ctx.inputs.get(keys.MARKER)
+    plan_fresh = plan is not None and ctx.fresh(keys.PLAN)
+    marker_fresh = marker is not None and ctx.fresh(keys.MARKER)
     return ArmInputs(
         dt=float(ctx.dt),
         q=None if joints is None else np.asarray(joints["q"], dtype=float),
         qd=None if joints is None else np.asarray(joints["qd"], dtype=float),
-        joints_fresh=joints is not None and ctx.fresh("sensor/joints"),
+        joints_fresh=joints is not None and ctx.fresh(keys.JOINTS),
         pose=None if pose is None else np.array([pose["x"], pose["y"], pose["theta"]], dtype=float),
         tool_target=None if not plan_fresh or plan.get("tool_target") is None else np.asarray(plan["tool_target"], dtype=float),
         visual_servo=bool(plan_fresh and plan.get("visual_servo")),
@@ -59,7 +65,7 @@ def arm_inputs(ctx: StepContext) -> ArmInputs:
         stop=bool(plan is not None and plan.get("stop", False)),
         w_acquisition=None if weights is None else float(weights["w_acquisition"]),
         w_retract=None if weights is None else float(weights["w_retract"]),
-        weights_fresh=weights is not None and ctx.fresh("coord/weights"),
+        weights_fresh=weights is not None and ctx.fresh(keys.WEIGHTS),
         marker_visible=bool(marker_fresh and marker.get("visible")),
         marker_twist=None if not marker_fresh else np.asarray(marker["twist"], dtype=float),
     )
@@ -69,27 +75,24 @@ class ArmControl(Service):
     """Manipulator control (paper §IV): tool behaviours, QP IK, retract, fusion Eq. 2."""
 
     name = "arm_control"
+    needs_scenario = True  # obstacles and arm_home
     inputs = {
-        "sensor/joints": Input(),
-        "state/pose": Input(lag=1, max_age=COORD_MAX_AGE),
-        "coord/plan": Input(lag=1, max_age=COORD_MAX_AGE),
-        "coord/weights": Input(lag=1, max_age=COORD_MAX_AGE),
-        "perception/marker": Input(lag=1, required=False, max_age=COORD_MAX_AGE),
+        keys.JOINTS: Input(),
+        keys.POSE: Input(lag=1, max_age=COORD_MAX_AGE),
+        keys.PLAN: Input(lag=1, max_age=COORD_MAX_AGE),
+        keys.WEIGHTS: Input(lag=1, max_age=COORD_MAX_AGE),
+        keys.MARKER: Input(lag=1, required=False, max_age=COORD_MAX_AGE),
     }
 
     @classmethod
     def add_arguments(cls, parser) -> None:
-        parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario TOML: obstacles and arm_home")
         parser.add_argument("--arm-home", default=None, help="retract configuration, 7 comma-separated rad (default: the scenario's)")
         parser.add_argument("--ik-solver", default="box", choices=sorted(SOLVERS), help="QP backend of the IK (default: box, the fast path)")
 
     def __init__(self, settings):
         super().__init__(settings)
         args = settings.args
-        try:
-            scenario = load_scenario(args.scenario)
-        except ScenarioError as exc:
-            raise ArmConfigError(str(exc)) from exc
+        scenario = settings.scenario
         home = parse_home(args.arm_home) if args.arm_home else np.asarray(scenario.robot.arm_home, dtype=float)
         self.config = ArmConfig(obstacles=world_obstacles(scenario), q_home=home, ik_solver=args.ik_solver)
         self.state: ArmState = initial_state()
@@ -105,14 +108,14 @@ class ArmControl(Service):
             else:
                 log.info("arm running (%s)", out.mode)
             self.last_reason = out.reason
-        return {"cmd/arm": {"qd": out.qd}, "telemetry/arm_control/tool": out.telemetry}
+        return {keys.CMD_ARM: {"qd": out.qd}, keys.telemetry("arm_control", "tool"): out.telemetry}
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         """After an unexpected error: ramp the last command toward zero, never a jump."""
         qd = ramp_to_stop(self.state.qd_cmd, float(ctx.dt) if ctx.dt > 0 else 0.05, self.config.ik.accel_limits)
         self.state = ArmState(qd_cmd=qd, w_tool=self.state.w_tool, ik_failures=self.state.ik_failures,
                               nan_stops=self.state.nan_stops, stale_stops=self.state.stale_stops)
-        return {"cmd/arm": {"qd": qd}}
+        return {keys.CMD_ARM: {"qd": qd}}
 
     def health_extra(self) -> dict:
         return {"ik_failures": self.state.ik_failures, "nan_stops": self.state.nan_stops,

@@ -25,7 +25,12 @@ import numpy as np
 from services.arm_control.config import ArmConfig
 from services.arm_control.obstacles import obstacle_vectors
 from shared import kinematics, robot
-from shared.dynamics import DynamicsError, fuse_joint_velocities, retract_velocity, tool_step
+from shared.dynamics import (
+    DynamicsError,
+    fuse_joint_velocities,
+    retract_velocity,
+    tool_step,
+)
 from shared.geometry import invert
 from shared.ik import IKError, PointTask, build_ik, solve_problem, velocity_box
 

@@ -1,5 +1,4 @@
-from shared.runtime import main_for
-
 from services.coordinator.service import Coordinator
+from shared.runtime import main_for
 
 raise SystemExit(main_for(Coordinator))

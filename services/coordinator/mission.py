@@ -28,10 +28,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from services.coordinator import grasping
 from shared import robot
 from shared.scenario import Scenario
-
-from services.coordinator import grasping
 
 # Tolerances and time limits of the phases (simulated seconds); see docs/coordinator.md.
 ACQUIRED_WEIGHT = 0.7  # |w_acquisition| above this: the arm is acting on its target

@@ -147,7 +147,7 @@ class FriBridge:
         while not stop.is_set():
             try:
                 buf, sender = self.sock.recvfrom(2048)
-            except socket.timeout:
+            except TimeoutError:
                 buf = None
             except OSError:  # e.g. ICMP port unreachable after the controller went away
                 if stop.is_set():

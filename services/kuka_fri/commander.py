@@ -12,8 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from shared.kinematics import JOINT_LIMITS, VELOCITY_LIMITS
 from services.kuka_fri import protocol as p
+from shared.kinematics import JOINT_LIMITS, VELOCITY_LIMITS
 
 LIMIT_MARGIN = np.radians(1.0)  # rad kept free of each joint limit: the KRC faults on touching it
 DEFAULT_CYCLE = 0.001  # s, if the measurement carries no command sample time

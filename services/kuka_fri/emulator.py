@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared import robot
 from services.kuka_fri import protocol as p
 from services.kuka_fri.exceptions import BadDatagram
 from services.kuka_fri.protocol import parse_host_port
+from shared import robot
 from shared.emulation import ThreadedEmulator, serve_fault_commands
 
 MON_CYCLES = 500  # cycles in MON before the emulated KRL program calls friStart (CMD)

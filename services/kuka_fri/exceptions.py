@@ -1,7 +1,9 @@
 """Named errors of the FRI codec and bridge."""
 
+from shared.exceptions import MobmanError
 
-class FriError(Exception):
+
+class FriError(MobmanError):
     """Base of every FRI error."""
 
 

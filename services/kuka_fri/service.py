@@ -9,16 +9,14 @@ is answered at once from the UDP thread (joint-position commanding, integrating
 from __future__ import annotations
 
 import logging
-import threading
-import time
 
 import numpy as np
 
-from shared import robot
-from shared.exceptions import MessageError, SettingsError
-from shared.runtime import Node, bridge_main
 from services.kuka_fri import protocol as p
 from services.kuka_fri.bridge import FriBridge, FriSettings
+from shared import keys, robot
+from shared.exceptions import SettingsError
+from shared.runtime import DeviceBridge, main_for
 
 NAME = "kuka_fri"
 log = logging.getLogger(f"mobman.{NAME}")
@@ -43,37 +41,32 @@ def device_settings(args) -> FriSettings:
     return FriSettings(bind=bind, cmd_timeout=args.cmd_timeout, publish_rate=args.publish_rate, rt_priority=args.rt_priority)
 
 
-def run(settings, device: FriSettings) -> None:
-    node: Node | None = None
+class KukaFri(DeviceBridge):
+    """kuka_fri bridge: FRI 1.x over UDP <-> sensor/joints, cmd/arm."""
 
-    def publish_joints(msg: dict) -> None:
-        t0 = time.monotonic()
+    name = NAME
+    thread_name = "fri-device"
+    add_arguments = staticmethod(add_arguments)
+
+    def __init__(self, settings):
+        super().__init__(settings)
+        fri = device_settings(settings.args)
         try:
-            node.bus.publish("sensor/joints", msg)
-        except MessageError as exc:
-            node.health.count(f"joints_rejected_{exc.reason}")
-        node.health.record_step(time.monotonic() - t0)
+            self.device = FriBridge(fri, lambda msg: self.publish_reading(keys.JOINTS, msg, "joints_rejected"))
+        except OSError as exc:
+            raise SettingsError(f"cannot bind {fri.bind[0]}:{fri.bind[1]}: {exc}") from exc
 
-    def on_arm(_key: str, msg: dict) -> None:
-        bridge.set_command(np.asarray(msg["qd"], dtype=float))
+    def activate(self, node) -> None:
+        super().activate(node)
+        node.bus.subscribe(keys.CMD_ARM, lambda _k, msg: self.device.set_command(np.asarray(msg["qd"], dtype=float)))
 
-    try:
-        bridge = FriBridge(device, publish_joints)
-    except OSError as exc:
-        log.error("cannot bind %s:%d: %s", device.bind[0], device.bind[1], exc)
-        raise SystemExit(2) from exc
-    try:
-        with Node(settings, health_extra=bridge.health, announce=False) as node:
-            node.bus.subscribe("cmd/arm", on_arm)
-            node.announce()
-            device_thread = threading.Thread(target=bridge.run, args=(node.stopping,), name="fri-device", daemon=True)
-            device_thread.start()
-            log.info("FRI on udp %s:%d", *bridge.address)
-            node.stopping.wait()
-            device_thread.join(timeout=3.0)
-    finally:
-        bridge.close()
+    def describe(self) -> str:
+        host, port = self.device.address
+        return f"FRI on udp {host}:{port}"
+
+    def deactivate(self) -> None:
+        self.device.close()
 
 
 def main(argv: list[str] | None = None) -> int:
-    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)
+    return main_for(KukaFri, argv)

@@ -1,5 +1,4 @@
-from shared.runtime import main_for
-
 from services.localization.service import Localization
+from shared.runtime import main_for
 
 raise SystemExit(main_for(Localization))

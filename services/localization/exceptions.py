@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from shared.exceptions import MobmanError
-from shared.exceptions import SettingsError as SharedSettingsError
+from shared.exceptions import MobmanError, ScanError, SettingsError
+
+__all__ = ["LocalizationError", "LocalizationSettingsError", "MapError", "ScanError"]
 
 
 class LocalizationError(MobmanError):
@@ -14,9 +15,5 @@ class MapError(LocalizationError):
     """The map has no usable lines (e.g. a scenario without walls, or a zero-length wall)."""
 
 
-class ScanError(LocalizationError):
-    """A scan that cannot be used: what was expected and what came."""
-
-
-class SettingsError(LocalizationError, SharedSettingsError):
+class LocalizationSettingsError(LocalizationError, SettingsError):
     """A command-line setting out of range or malformed (e.g. --initial-pose)."""

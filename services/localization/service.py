@@ -14,12 +14,12 @@ import math
 
 import numpy as np
 
+from shared import keys, processes
 from shared.runtime import Input, Service, StepContext
-from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
-from .exceptions import LocalizationError, ScanError, SettingsError
+from .exceptions import LocalizationError, LocalizationSettingsError, ScanError
 from .lines import map_lines_from_segments
-from .localizer import (
+from .step import (
     LocalizerParams,
     LocalizerState,
     OdomReading,
@@ -41,29 +41,29 @@ def parse_on_off(text: str) -> bool:
         return True
     if value in ("off", "false", "0", "no"):
         return False
-    raise SettingsError(f"{text!r}: expected on or off")
+    raise LocalizationSettingsError(f"{text!r}: expected on or off")
 
 
 def parse_triple(text: str, what: str) -> np.ndarray:
-    """Three comma-separated finite numbers, e.g. "1.0,3.0,0.0". Raises SettingsError."""
+    """Three comma-separated finite numbers, e.g. "1.0,3.0,0.0". Raises LocalizationSettingsError."""
     try:
         values = np.array([float(v) for v in text.split(",")])
     except ValueError as exc:
-        raise SettingsError(f"{what} {text!r}: expected three comma-separated numbers") from exc
+        raise LocalizationSettingsError(f"{what} {text!r}: expected three comma-separated numbers") from exc
     if values.shape != (3,) or not np.all(np.isfinite(values)):
-        raise SettingsError(f"{what} {text!r}: expected three comma-separated finite numbers")
+        raise LocalizationSettingsError(f"{what} {text!r}: expected three comma-separated finite numbers")
     return values
 
 
 class Localization(Service):
     """EKF pose tracking on odometry and the map's dominating lines (paper §III-E)."""
 
-    name = "localization"
-    inputs = {"sensor/odom": Input(), "sensor/scan": Input()}
+    name = processes.LOCALIZATION
+    needs_scenario = True  # its walls are the map
+    inputs = {keys.ODOM: Input(), keys.SCAN: Input()}
 
     @classmethod
     def add_arguments(cls, parser) -> None:
-        parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario TOML: its walls are the map")
         parser.add_argument("--initial-pose", default=None, help="x,y,theta (m, m, rad); default: the scenario's robot.start")
         parser.add_argument("--initial-std", default=DEFAULT_INITIAL_STD,
                             help=f"standard deviations of the initial pose: x,y,theta (m, m, deg; default {DEFAULT_INITIAL_STD})")
@@ -75,16 +75,13 @@ class Localization(Service):
     def __init__(self, settings):
         super().__init__(settings)
         args = settings.args
-        try:
-            scenario = load_scenario(args.scenario)
-        except ScenarioError as exc:
-            raise SettingsError(str(exc)) from exc
+        scenario = settings.scenario
         self.lines = map_lines_from_segments(np.array([[w.start, w.end] for w in scenario.walls]).reshape(-1, 2, 2))
         pose = parse_triple(args.initial_pose, "--initial-pose") if args.initial_pose else scenario.robot.start
         std = parse_triple(args.initial_std, "--initial-std")
         std[2] = math.radians(std[2])
         if args.lost_after_scans < 1:
-            raise SettingsError(f"--lost-after-scans {args.lost_after_scans}: expected >= 1")
+            raise LocalizationSettingsError(f"--lost-after-scans {args.lost_after_scans}: expected >= 1")
         self.params = LocalizerParams(lost_after_scans=args.lost_after_scans)
         self.initial = (pose, std)
         self.state: LocalizerState = initial_state(pose, std)
@@ -96,14 +93,14 @@ class Localization(Service):
         self.last_odom_stamp: float | None = None
         self.last_report: StepReport | None = None
         self.dropped: dict[str, int] = {}
-        log.info("map: %d lines from %s; initial pose %s std %s", len(self.lines), args.scenario, pose, std)
+        log.info("map: %d lines from %s; initial pose %s std %s", len(self.lines), settings.scenario_path, pose, std)
 
     def _drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def _odom(self, ctx: StepContext) -> OdomReading | None:
-        msg = ctx.inputs["sensor/odom"]
-        if msg is None or not ctx.fresh("sensor/odom"):
+        msg = ctx.inputs[keys.ODOM]
+        if msg is None or not ctx.fresh(keys.ODOM):
             return None
         stamp = float(msg["stamp"])
         dt = stamp - self.last_odom_stamp if self.last_odom_stamp is not None else ctx.dt
@@ -113,8 +110,8 @@ class Localization(Service):
         return OdomReading(np.array([msg["dist_left"], msg["dist_right"]]), np.array([msg["v_left"], msg["v_right"]]), dt)
 
     def _scan(self, ctx: StepContext) -> ScanReading | None:
-        msg = ctx.inputs["sensor/scan"]
-        if msg is None or not ctx.fresh("sensor/scan"):
+        msg = ctx.inputs[keys.SCAN]
+        if msg is None or not ctx.fresh(keys.SCAN):
             return None
         if msg.get("seq") == self.last_scan_seq:  # realtime: the same scan twice would count its information twice
             return None
@@ -178,8 +175,8 @@ class Localization(Service):
         }
         dr = self.odometry_only.mean
         odometry = {"x": float(dr[0]), "y": float(dr[1]), "theta": float(dr[2])}
-        return {"state/pose": pose, "telemetry/localization/lines": {"lines": lines},
-                "telemetry/localization/filter": filt, "telemetry/localization/odometry": odometry}
+        return {keys.POSE: pose, keys.telemetry("localization", "lines"): {"lines": lines},
+                keys.telemetry("localization", "filter"): filt, keys.telemetry("localization", "odometry"): odometry}
 
     def health_extra(self) -> dict:
         rep = self.last_report

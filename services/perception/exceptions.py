@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+from shared.exceptions import GeometryError, MobmanError
 
-class PerceptionError(ValueError):
+__all__ = ["GeometryError", "ImageError", "PerceptionError"]
+
+
+class PerceptionError(MobmanError, ValueError):
     """Base class of perception errors."""
 
 
 class ImageError(PerceptionError):
     """An image that is not (H, W, 3) uint8, or intrinsics that are not a 3x3 pinhole matrix."""
 
-
-class GeometryError(PerceptionError):
-    """A pose or object that makes the marker geometry undefined (camera inside the object, behind the camera)."""

@@ -28,9 +28,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
 from shared.robot import PREGRASP_STANDOFF, camera_in_tool, camera_matrix
-
-from .marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
 
 
 @dataclass(frozen=True)

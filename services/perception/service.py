@@ -10,15 +10,22 @@ from __future__ import annotations
 
 import logging
 
+from shared import keys
 from shared.exceptions import SettingsError
 from shared.robot import PREGRASP_STANDOFF, camera_matrix
 from shared.runtime import Input, Service, StepContext
-from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 from .exceptions import PerceptionError
 from .ibvs import ServoParams
-from .step import (DesiredCache, PerceptionConfig, marker_message, not_visible_report, perceive, telemetry_message,
-                   validate_intrinsics)
+from .step import (
+    DesiredCache,
+    PerceptionConfig,
+    marker_message,
+    not_visible_report,
+    perceive,
+    telemetry_message,
+    validate_intrinsics,
+)
 
 log = logging.getLogger("mobman.perception")
 
@@ -29,15 +36,14 @@ class Perception(Service):
     """Green-marker detection and the 3-DOF image-based visual servo (paper §V-A)."""
 
     name = "perception"
+    needs_scenario = True  # the objects' radii
     inputs = {
-        "sensor/camera": Input(),
-        "coord/plan": Input(lag=1, required=False),
+        keys.CAMERA: Input(),
+        keys.PLAN: Input(lag=1, required=False),
     }
 
     @classmethod
     def add_arguments(cls, parser) -> None:
-        parser.add_argument("--scenario", default=None,
-                            help="scenario file, for the objects' radii (env MOBMAN_SCENARIO; default: bundled paper)")
         parser.add_argument("--gain-lateral", type=float, default=ServoParams.gain_lateral, help="1/s, centring gain")
         parser.add_argument("--gain-depth", type=float, default=ServoParams.gain_depth, help="1/s, approach gain")
         parser.add_argument("--max-speed", type=float, default=ServoParams.max_speed, help="m/s, twist norm limit")
@@ -47,10 +53,7 @@ class Perception(Service):
     def __init__(self, settings):
         super().__init__(settings)
         args = settings.args
-        try:
-            self.scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
-        except ScenarioError as exc:
-            raise SettingsError(str(exc)) from exc
+        self.scenario = settings.scenario
         for name, value in (("gain-lateral", args.gain_lateral), ("gain-depth", args.gain_depth),
                             ("max-speed", args.max_speed), ("standoff", args.standoff)):
             if not value > 0.0:
@@ -73,11 +76,11 @@ class Perception(Service):
         return self.scenario.object(tasks[int(index)].pick)
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
-        camera = ctx.inputs["sensor/camera"]
-        obj = self.target_object(ctx.inputs["coord/plan"])
+        camera = ctx.inputs[keys.CAMERA]
+        obj = self.target_object(ctx.inputs[keys.PLAN])
         radius = obj.radius if obj is not None else DEFAULT_RADIUS
         name = obj.name if obj is not None else None
-        if camera is None or not ctx.fresh("sensor/camera"):
+        if camera is None or not ctx.fresh(keys.CAMERA):
             self._count("camera_stale")
             report = not_visible_report(self.desired.get(radius, camera_matrix()))
         else:
@@ -91,15 +94,15 @@ class Perception(Service):
                     log.warning("frame dropped (%d so far): %s", self.counts["bad_image"], exc)
                 report = not_visible_report(self.desired.get(radius, camera_matrix()))
         return {
-            "perception/marker": marker_message(report, name),
-            "telemetry/perception/servo": telemetry_message(report),
+            keys.MARKER: marker_message(report, name),
+            keys.telemetry("perception", "servo"): telemetry_message(report),
         }
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         """After an unexpected error: nothing seen, zero twist (never a stale command)."""
         obj = self.target_object(None)
         report = not_visible_report(self.desired.get(obj.radius if obj else DEFAULT_RADIUS, camera_matrix()))
-        return {"perception/marker": marker_message(report, obj.name if obj else None)}
+        return {keys.MARKER: marker_message(report, obj.name if obj else None)}
 
     def health_extra(self) -> dict:
         return {"frames": dict(self.counts)}

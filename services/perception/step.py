@@ -15,7 +15,13 @@ import numpy as np
 
 from .detect import NOT_VISIBLE, Detection, DetectorParams, detect_marker
 from .exceptions import ImageError
-from .ibvs import DesiredFeatures, ServoOutput, ServoParams, desired_features, servo_twist
+from .ibvs import (
+    DesiredFeatures,
+    ServoOutput,
+    ServoParams,
+    desired_features,
+    servo_twist,
+)
 
 
 @dataclass(frozen=True)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from shared.exceptions import MobmanError
+from shared.exceptions import MobmanError, ScanError
+
+__all__ = ["PlatformControlError", "ScanError"]
 
 
 class PlatformControlError(MobmanError):
     """Base of this service's errors."""
 
-
-class ScanError(PlatformControlError):
-    """A scan message is inconsistent (e.g. non-finite range, bad increment)."""

@@ -8,7 +8,14 @@ from __future__ import annotations
 
 import math
 
-from services.platform_control.control import INPUT_KEYS, ControlSettings, TickInputs, control_step, initial_state
+from services.platform_control.step import (
+    INPUT_KEYS,
+    ControlSettings,
+    TickInputs,
+    control_step,
+    initial_state,
+)
+from shared import keys
 from shared.exceptions import SettingsError
 from shared.runtime import Input, Service, StepContext
 
@@ -41,21 +48,21 @@ class PlatformControl(Service):
         self.modes: dict[str, int] = {}
 
     def _tick_inputs(self, ctx: StepContext) -> TickInputs:
-        return TickInputs(ctx.inputs["state/pose"], ctx.inputs["sensor/scan"], ctx.inputs["coord/plan"],
-                          ctx.inputs["coord/weights"], tuple(ctx.stale()))
+        return TickInputs(ctx.inputs[keys.POSE], ctx.inputs[keys.SCAN], ctx.inputs[keys.PLAN],
+                          ctx.inputs[keys.WEIGHTS], tuple(ctx.stale()))
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
         result = control_step(self.state, self._tick_inputs(ctx), ctx.dt, self.control, ctx.rng)
         self.state = result.state
         self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
-        return {"cmd/wheels": result.wheels, "telemetry/platform_control/state": result.telemetry}
+        return {keys.CMD_WHEELS: result.wheels, keys.telemetry("platform_control", "state"): result.telemetry}
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         # step raised (a bug): ramp down as for a stale input
         inputs = TickInputs(None, None, None, None, ("error",))
         result = control_step(self.state, inputs, ctx.dt, self.control)
         self.state = result.state
-        return {"cmd/wheels": result.wheels}
+        return {keys.CMD_WHEELS: result.wheels}
 
     def health_extra(self) -> dict:
         return {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out}

@@ -14,12 +14,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
-from shared import robot
 from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
+from shared import robot
 
 log = logging.getLogger("mobman.segway_rmp")
 
@@ -80,7 +81,7 @@ def wheel_command_to_counts(u_left: float, u_right: float, turn_scale: str) -> p
 
 def open_can_bus(settings: RmpSettings) -> can.BusABC:
     """The python-can bus the settings name (socketcan, slcan, virtual, ...)."""
-    extra = {"sleep_after_open": settings.slcan_open_wait} if settings.interface == "slcan" else {}
+    extra: dict[str, Any] = {"sleep_after_open": settings.slcan_open_wait} if settings.interface == "slcan" else {}
     status_only = [{"can_id": p.CYCLE_FIRST, "can_mask": 0x7F8, "extended": False}]  # 0x400-0x407, in the kernel on socketcan
     return can.Bus(interface=settings.interface, channel=settings.channel, bitrate=settings.bitrate,
                    can_filters=status_only, **extra)

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from shared import robot
 from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
+from shared import robot
 from shared.emulation import ThreadedEmulator, serve_fault_commands
 
 CYCLE_S = 0.01  # the RMP sends its burst every 10 ms

@@ -1,7 +1,9 @@
 """Named errors of the Segway RMP codec and bridge."""
 
+from shared.exceptions import MobmanError
 
-class RmpError(Exception):
+
+class RmpError(MobmanError):
     """Base of every RMP error."""
 
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import NamedTuple
 
-from shared import robot
 from services.segway_rmp.exceptions import MalformedFrame
+from shared import robot
 
 CYCLE_FIRST = 0x400
 CYCLE_LAST = 0x407

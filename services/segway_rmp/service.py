@@ -9,14 +9,12 @@ the Zenoh callback only stores the latest command.
 from __future__ import annotations
 
 import logging
-import threading
-import time
 
-from shared import robot
-from shared.exceptions import MessageError, SettingsError
-from shared.runtime import Node, bridge_main
 from services.segway_rmp import protocol as p
 from services.segway_rmp.bridge import RmpBridge, RmpSettings
+from shared import keys, robot
+from shared.exceptions import SettingsError
+from shared.runtime import DeviceBridge, main_for
 
 NAME = "segway_rmp"
 log = logging.getLogger(f"mobman.{NAME}")
@@ -44,30 +42,27 @@ def device_settings(args) -> RmpSettings:
         raise SettingsError(str(exc)) from exc
 
 
-def run(settings, device: RmpSettings) -> None:
-    node: Node | None = None
+class SegwayRmp(DeviceBridge):
+    """segway_rmp bridge: cmd/wheels -> 0x413, status bursts -> sensor/odom."""
 
-    def publish_odom(msg: dict) -> None:
-        t0 = time.monotonic()
-        try:
-            node.bus.publish("sensor/odom", msg)
-        except MessageError as exc:  # a reading beyond the schema: count it, never crash
-            node.health.count(f"odom_rejected_{exc.reason}")
-        node.health.record_step(time.monotonic() - t0)  # loop_rate_hz = odometry rate
+    name = NAME
+    thread_name = "rmp-device"
+    add_arguments = staticmethod(add_arguments)
 
-    def publish_status(msg: dict) -> None:
-        node.bus.publish("telemetry/segway_rmp/status", msg)
+    def __init__(self, settings):
+        super().__init__(settings)
+        self.rmp = device_settings(settings.args)
+        self.device = RmpBridge(self.rmp, lambda msg: self.publish_reading(keys.ODOM, msg, "odom_rejected"),
+                                on_status=lambda msg: self.node.bus.publish(keys.telemetry(NAME, "status"), msg))
 
-    bridge = RmpBridge(device, publish_odom, on_status=publish_status)
-    with Node(settings, health_extra=bridge.health, announce=False) as node:
-        node.bus.subscribe("cmd/wheels", lambda _k, m: bridge.set_command(m["u_left"], m["u_right"]))
-        node.announce()
-        device_thread = threading.Thread(target=bridge.run, args=(node.stopping,), name="rmp-device", daemon=True)
-        device_thread.start()
-        log.info("RMP on %s:%s at %d bit/s, commands at %.0f Hz", device.interface, device.channel, device.bitrate, device.rate)
-        node.stopping.wait()
-        device_thread.join(timeout=3.0)
+    def activate(self, node) -> None:
+        super().activate(node)
+        node.bus.subscribe(keys.CMD_WHEELS, lambda _k, m: self.device.set_command(m["u_left"], m["u_right"]))
+
+    def describe(self) -> str:
+        d = self.rmp
+        return f"RMP on {d.interface}:{d.channel} at {d.bitrate} bit/s, commands at {d.rate:.0f} Hz"
 
 
 def main(argv: list[str] | None = None) -> int:
-    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)
+    return main_for(SegwayRmp, argv)

@@ -16,9 +16,15 @@ from dataclasses import dataclass
 import numpy as np
 import serial
 
-from shared import robot
 from services.sick_lms import protocol as p
-from services.sick_lms.exceptions import DeviceTimeout, HandshakeFailed, LmsError, MalformedTelegram, Nak
+from services.sick_lms.exceptions import (
+    DeviceTimeout,
+    HandshakeFailed,
+    LmsError,
+    MalformedTelegram,
+    Nak,
+)
+from shared import robot
 
 
 @dataclass(frozen=True)

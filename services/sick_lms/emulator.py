@@ -115,7 +115,7 @@ class LmsDevice:
             angle, res = struct.unpack("<HH", data)
             res_deg = {v: k for k, v in p.RESOLUTION_CODES.items()}.get(res)
             ok = angle in (100, 180) and res_deg is not None and not (res_deg == 0.25 and angle != 100)
-            if ok:
+            if ok and res_deg is not None:
                 s.angle_deg, s.resolution_deg = angle, res_deg
             return p.build_reply(code, bytes([1 if ok else 0]) + data)
         if code == p.CMD_REQUEST_SCAN:

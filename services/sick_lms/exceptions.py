@@ -1,7 +1,9 @@
 """Named errors of the SICK LMS2xx codec and bridge."""
 
+from shared.exceptions import MobmanError
 
-class LmsError(Exception):
+
+class LmsError(MobmanError):
     """Base of every LMS error."""
 
 

@@ -9,12 +9,11 @@ serial loop runs in its own thread; nothing blocks the Zenoh side.
 from __future__ import annotations
 
 import logging
-import threading
-import time
 
-from shared.exceptions import MessageError, SettingsError
-from shared.runtime import Node, bridge_main
 from services.sick_lms.bridge import LmsBridge, LmsSettings
+from shared import keys
+from shared.exceptions import SettingsError
+from shared.runtime import DeviceBridge, main_for
 
 NAME = "sick_lms"
 log = logging.getLogger(f"mobman.{NAME}")
@@ -36,25 +35,21 @@ def device_settings(args) -> LmsSettings:
         raise SettingsError(str(exc)) from exc
 
 
-def run(settings, device: LmsSettings) -> None:
-    node: Node | None = None
+class SickLms(DeviceBridge):
+    """sick_lms bridge: LMS291 telegrams over serial -> sensor/scan."""
 
-    def publish_scan(msg: dict) -> None:
-        t0 = time.monotonic()
-        try:
-            node.bus.publish("sensor/scan", msg)
-        except MessageError as exc:
-            node.health.count(f"scan_rejected_{exc.reason}")
-        node.health.record_step(time.monotonic() - t0)  # loop_rate_hz = scans/s
+    name = NAME
+    thread_name = "lms-device"
+    add_arguments = staticmethod(add_arguments)
 
-    bridge = LmsBridge(device, publish_scan)
-    with Node(settings, health_extra=bridge.health) as node:
-        device_thread = threading.Thread(target=bridge.run, args=(node.stopping,), name="lms-device", daemon=True)
-        device_thread.start()
-        log.info("LMS291 on %s, %d baud, %.1f deg", device.port, device.baud, device.resolution)
-        node.stopping.wait()
-        device_thread.join(timeout=3.0)
+    def __init__(self, settings):
+        super().__init__(settings)
+        self.lms = device_settings(settings.args)
+        self.device = LmsBridge(self.lms, lambda msg: self.publish_reading(keys.SCAN, msg, "scan_rejected"))
+
+    def describe(self) -> str:
+        return f"LMS291 on {self.lms.port}, {self.lms.baud} baud, {self.lms.resolution:.1f} deg"
 
 
 def main(argv: list[str] | None = None) -> int:
-    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)
+    return main_for(SickLms, argv)

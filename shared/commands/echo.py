@@ -20,7 +20,12 @@ import time
 import zenoh
 
 from shared import codec
-from shared.commands.monitor import add_connection_arguments, attachment_name, connection_settings, resolve_keyexpr
+from shared.commands.monitor import (
+    add_connection_arguments,
+    attachment_name,
+    connection_settings,
+    resolve_keyexpr,
+)
 from shared.exceptions import DecodeError, SettingsError
 
 SHORT_LIST = 16  # longer lists are shortened to their first and last few; a 4x4 pose still prints whole

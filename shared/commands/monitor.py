@@ -20,7 +20,8 @@ import os
 import sys
 import time
 from collections import deque
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import zenoh
 
@@ -303,7 +304,7 @@ class KeyMonitor:
                 entry = entries.setdefault(ident, {"robot": ident[0], "service": ident[1], "alive": False, "health": None, "zids": []})
                 entry["health"] = report
         for zid, names in zid_names.items():
-            for (robot, service), entry in entries.items():
+            for (_robot, service), entry in entries.items():
                 if service in names and zid not in entry["zids"]:
                     entry["zids"].append(zid)
         return [entries[k] for k in sorted(entries)]

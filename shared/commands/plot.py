@@ -19,13 +19,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from shared import codec
+from shared import codec, keys
 from shared.exceptions import DecodeError, MessageError
 from shared.messages import validate
 from shared.recording import NotARecording, RecordingDamaged, iter_messages
 from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
-PLOT_KEYS = ("coord/weights", "truth/state", "state/pose", "coord/plan")
+PLOT_KEYS = (keys.WEIGHTS, keys.TRUTH_STATE, keys.POSE, keys.PLAN)
 NAN = float("nan")
 
 
@@ -89,11 +89,11 @@ def build_timeline(per_key: dict[str, list[dict]], skipped: dict[str, int] | Non
     """Join the per-key messages into timeline rows (see the module docstring)."""
     stamps = {k: [m["stamp"] for m in v] for k, v in per_key.items()}
     rows: list[dict] = []
-    for w in per_key["coord/weights"]:
+    for w in per_key[keys.WEIGHTS]:
         t = w["stamp"]
-        truth = _latest(per_key["truth/state"], stamps["truth/state"], t)
-        pose = _latest(per_key["state/pose"], stamps["state/pose"], t)
-        plan = _latest(per_key["coord/plan"], stamps["coord/plan"], t)
+        truth = _latest(per_key[keys.TRUTH_STATE], stamps[keys.TRUTH_STATE], t)
+        pose = _latest(per_key[keys.POSE], stamps[keys.POSE], t)
+        plan = _latest(per_key[keys.PLAN], stamps[keys.PLAN], t)
         rows.append(
             {
                 "t": t,
@@ -111,7 +111,7 @@ def build_timeline(per_key: dict[str, list[dict]], skipped: dict[str, int] | Non
         )
     picks, places = [], []
     previous = None
-    for truth in per_key["truth/state"]:
+    for truth in per_key[keys.TRUTH_STATE]:
         holding = truth["holding"]
         tool_xy = (float(truth["tool_pose"][0, 3]), float(truth["tool_pose"][1, 3]))
         if holding and not previous:
@@ -119,7 +119,7 @@ def build_timeline(per_key: dict[str, list[dict]], skipped: dict[str, int] | Non
         elif previous and not holding:
             places.append(tool_xy)
         previous = holding
-    return Timeline(rows, picks, places, bool(per_key["truth/state"]), dict(skipped or {}))
+    return Timeline(rows, picks, places, bool(per_key[keys.TRUTH_STATE]), dict(skipped or {}))
 
 
 class _UpToDamage:

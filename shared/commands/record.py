@@ -19,7 +19,12 @@ from pathlib import Path
 
 import zenoh
 
-from shared.commands.monitor import DEFAULT_KEYEXPR, add_connection_arguments, connection_settings, resolve_keyexpr
+from shared.commands.monitor import (
+    DEFAULT_KEYEXPR,
+    add_connection_arguments,
+    connection_settings,
+    resolve_keyexpr,
+)
 from shared.exceptions import SettingsError
 from shared.recording import QueuedRecorder, RecordingError, RecordingWriter
 

@@ -16,13 +16,18 @@ import signal
 import sys
 import threading
 import time
-from typing import Iterable
+from collections.abc import Iterable
 
 import zenoh
 
 from shared.commands.monitor import add_connection_arguments, connection_settings
 from shared.exceptions import SettingsError
-from shared.recording import NotARecording, RecordedMessage, RecordingDamaged, iter_messages
+from shared.recording import (
+    NotARecording,
+    RecordedMessage,
+    RecordingDamaged,
+    iter_messages,
+)
 
 REPLAY_ATTACHMENT = b"replay"
 

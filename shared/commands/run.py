@@ -2,8 +2,9 @@
 
 It starts a router (listening on ``--listen``, printed so that ``mobman
 monitor`` or any Zenoh client can join), the controllers, then the simulator;
-shows progress; records the run (services/coordinator/recorder.py); and writes
-DESIGN §6 outputs. Exit code: 0 success, 1 a failed task (or a dead service,
+shows progress; evaluates the run (shared/evaluation.py); and writes its
+outputs (docs/outputs.md). The scenario is loaded and validated here, once,
+and every process is handed the same explicit path. Exit code: 0 success, 1 a failed task (or a dead service,
 a timeout, an interruption), 2 bad input. No process is left behind, even on
 Ctrl-C.
 """
@@ -21,15 +22,16 @@ import threading
 import time
 from pathlib import Path
 
+from shared import keys, processes
 from shared.bus import DEFAULT_ENDPOINT, Bus, BusSettings
+from shared.evaluation import RunRecorder, run_end
 from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-CONTROLLERS = ("localization", "perception", "platform_control", "arm_control", "coordinator")
 # What --record keeps: everything but the camera frames (230 kB each, 20 a second).
-RECORDED = ("clock", "sensor/odom", "sensor/scan", "sensor/joints", "sensor/gripper", "state/**", "perception/**",
+RECORDED = (keys.CLOCK, keys.ODOM, keys.SCAN, keys.JOINTS, keys.GRIPPER, "state/**", "perception/**",
             "coord/**", "cmd/**", "truth/**", "telemetry/**", "health/**")
-START_TIMEOUT_S = 60.0
+START_TIMEOUT_S = 180.0  # s: importing numpy, SciPy, cvxpy and OpenCV takes minutes on a loaded 2-core host
 DEATH_GRACE_S = 5.0  # wall s the run goes on after a service died, so the supervisor's stop is recorded
 
 
@@ -70,7 +72,7 @@ class Processes:
         self.log_dir = log_dir
         self.env = env
         self.children: dict[str, subprocess.Popen] = {}
-        self._logs = []
+        self._logs: list = []
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = open(self.log_dir / f"{name}.log", "wb")
@@ -88,7 +90,7 @@ class Processes:
         return [(n, p.returncode) for n, p in self.children.items() if p.poll() is not None]
 
     def stop(self, names: list[str] | None = None, timeout: float = 5.0) -> None:
-        names = list(self.children) if names is None else names
+        names = list(self.children) if names is None else [n for n in names if n in self.children]
         for n in names:
             p = self.children[n]
             if p.poll() is None:
@@ -140,7 +142,7 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario_path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
+    scenario_path = (Path(args.scenario) if args.scenario else DEFAULT_SCENARIO).resolve()
     try:
         scenario = load_scenario(scenario_path)
         host, port = _endpoint_port(args.listen)
@@ -158,10 +160,9 @@ def run(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     env.update(
         PYTHONUNBUFFERED="1", MOBMAN_ROBOT=robot, ZENOH_MODE="client", ZENOH_CONNECT=args.listen,
-        MOBMAN_TIME_MODE=mode, MOBMAN_SCENARIO=str(scenario_path.resolve()), MOBMAN_SEED=str(seed),
-        MOBMAN_RATE=str(scenario.rate),
+        MOBMAN_TIME_MODE=mode, MOBMAN_SEED=str(seed), MOBMAN_RATE=str(scenario.rate),
     )
-    for k in ("ZENOH_LISTEN", "ZENOH_CONFIG"):
+    for k in ("ZENOH_LISTEN", "ZENOH_CONFIG", "MOBMAN_SCENARIO"):
         env.pop(k, None)
 
     procs = Processes(out / "logs", env)
@@ -172,30 +173,31 @@ def run(args: argparse.Namespace) -> int:
 
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
-    from services.coordinator.recorder import RunRecorder
-
     recorder = RunRecorder(scenario)
     ended_by = "interrupted"
     wall0 = time.monotonic()
     try:
         router = procs.start("router", [sys.executable, "-m", "shared.commands.router", "--listen", args.listen, "--robot", robot])
-        _wait_port(host if host not in ("0.0.0.0", "") else "127.0.0.1", port, 15.0, router)
+        _wait_port(host if host not in ("0.0.0.0", "") else "127.0.0.1", port, START_TIMEOUT_S, router)
         print(f"mobman run: scenario {scenario.name} (seed {seed}, {mode}); router on {args.listen}; outputs in {out}", flush=True)
         with Bus(BusSettings(robot=robot, mode="client", connect=[args.listen]), name="run") as bus:
             alive: set[str] = set()
-            bus.watch_liveliness("alive/*", lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
+            bus.watch_liveliness(keys.ALIVE_ALL, lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
             for key in RunRecorder.KEYS:
                 bus.subscribe(key, recorder.on_message)
             if args.record:
-                keys = [f"mobman/{robot}/{k}" for k in RECORDED]
+                recorded = [f"mobman/{robot}/{k}" for k in RECORDED]
                 procs.start("record", [sys.executable, "-m", "shared.cli", "record", "-o", args.record, "--quiet",
-                                       "--connect", args.listen, "--robot", robot, *keys])
-            for name in CONTROLLERS:
-                procs.start(name, [sys.executable, "-m", f"services.{name}"])
-            ended_by = _wait_for(lambda: all(n in alive for n in CONTROLLERS), procs, interrupted, START_TIMEOUT_S, "controllers")
+                                       "--connect", args.listen, "--robot", robot, *recorded])
+            scenario_arg = ["--scenario", str(scenario_path)]
+            for name in processes.CONTROLLERS:
+                reads = scenario_arg if name in processes.SCENARIO_READERS else []
+                procs.start(name, [sys.executable, "-m", processes.module_for(name), *reads])
+            ended_by = _wait_for(lambda: all(n in alive for n in processes.CONTROLLERS), procs, interrupted,
+                                 START_TIMEOUT_S, "controllers")
             if ended_by == "ok":
-                sim_args = [sys.executable, "-m", "sim", "--scenario", str(scenario_path), "--seed", str(seed)]
-                procs.start("sim", sim_args)
+                sim_args = [sys.executable, "-m", processes.module_for(processes.SIM), *scenario_arg, "--seed", str(seed)]
+                procs.start(processes.SIM, sim_args)
                 ended_by = _mission_loop(args, scenario, recorder, procs, interrupted, wall0)
             procs.stop(["sim"])
             time.sleep(0.3)  # let the last messages arrive
@@ -246,14 +248,14 @@ def _mission_loop(args, scenario, recorder, procs: Processes, interrupted, wall0
                 progress.show(recorder, len(scenario.tasks))
                 time.sleep(0.05)
             return f"service_died:{name}"
-        plan, truth = recorder.last_plan or {}, recorder.last_truth or {}
         progress.show(recorder, len(scenario.tasks))
-        if plan.get("phase") == "done":
+        end = run_end(recorder)
+        if end == "done":
             progress.show(recorder, len(scenario.tasks), force=True)
-            return "done"
-        if truth.get("t", 0.0) >= scenario.max_time:
+            return end
+        if end == "max_time":
             print(f"mobman run: max_time {scenario.max_time} s reached", file=sys.stderr)
-            return "max_time"
+            return end
         if time.monotonic() - wall0 > max_wall:
             print(f"mobman run: wall-clock limit {max_wall} s reached", file=sys.stderr)
             return "wall_timeout"

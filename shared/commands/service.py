@@ -1,18 +1,16 @@
-"""``mobman service NAME [options]``: start one service, as ``python -m services.NAME`` does."""
+"""``mobman service NAME [options]``: start one process, as ``python -m services.NAME`` does."""
 
 from __future__ import annotations
 
 import importlib
-import pkgutil
 import runpy
 import sys
 
-import services
+from shared import processes
 
 
 def service_names() -> list[str]:
-    names = [m.name for m in pkgutil.iter_modules(services.__path__) if m.ispkg]
-    return sorted(names + ["sim"])
+    return sorted(processes.SERVICES)
 
 
 def run_service(argv: list[str]) -> int:
@@ -20,10 +18,10 @@ def run_service(argv: list[str]) -> int:
         print("usage: mobman service NAME [options]\n\nservices: " + ", ".join(service_names()))
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
-    if name not in service_names():
+    if name not in processes.SERVICES:
         print(f"mobman service: unknown service {name!r}; known: {', '.join(service_names())}", file=sys.stderr)
         return 2
-    module = "sim" if name == "sim" else f"services.{name}"
+    module = processes.module_for(name)
     importlib.import_module(module)  # fail early, with a clear import error
     sys.argv = [f"mobman service {name}", *rest]
     try:

@@ -3,7 +3,7 @@
 Modules and their equations:
 
 * ``competitive`` — Eq. 3: ``integrate_competition``, ``competitive_rates``.
-* ``toplevel`` — Eq. 1–2, 4–7: ``toplevel_competition``, ``fuse_wheels``, ``fuse_joint_velocities``.
+* ``toplevel`` — Eq. 1–2, 4–7: ``toplevel_competition``, ``fuse_platform_motion``, ``fuse_joint_velocities``.
 * ``platform`` — Eq. 8–21: ``platform_step`` (one tick), the single terms, ``wheel_speeds``,
   ``body_velocity``.
 * ``tool`` — Eq. 22–32: ``tool_step`` (one tick), the single terms.
@@ -13,7 +13,12 @@ Modules and their equations:
 
 from shared.dynamics.competitive import competitive_rates, integrate_competition
 from shared.dynamics.exceptions import DynamicsError, ParameterError, ShapeError
-from shared.dynamics.params import CompetitionParams, PlatformParams, ToolParams, TopLevelParams
+from shared.dynamics.params import (
+    CompetitionParams,
+    PlatformParams,
+    ToolParams,
+    TopLevelParams,
+)
 from shared.dynamics.platform import (
     PlatformResult,
     PlatformState,
@@ -30,7 +35,8 @@ from shared.dynamics.toplevel import (
     RETRACT,
     TopLevelCompetition,
     fuse_joint_velocities,
-    fuse_wheels,
+    fuse_platform_motion,
+    mobile_scale,
     toplevel_competition,
 )
 
@@ -38,7 +44,7 @@ __all__ = [
     "ACQUISITION", "MOBILE", "RETRACT",
     "CompetitionParams", "DynamicsError", "ParameterError", "PlatformParams", "PlatformResult",
     "PlatformState", "ShapeError", "ToolParams", "ToolResult", "TopLevelCompetition", "TopLevelParams",
-    "body_velocity", "competitive_rates", "fuse_joint_velocities", "fuse_wheels", "initial_platform_state",
+    "body_velocity", "competitive_rates", "fuse_joint_velocities", "fuse_platform_motion", "mobile_scale", "initial_platform_state",
     "integrate_competition", "platform_step", "retract_velocity", "tool_step", "toplevel_competition",
     "wheel_speeds",
 ]

@@ -127,7 +127,7 @@ def integrate_competition(w, alpha, gamma, tau, dt: float, *, max_substep: float
         steps = max(1, math.ceil(dt / h_max - 1e-9))
     h = dt / steps
     noise_scale = noise_std * math.sqrt(h) if rng is not None else 0.0
-    kicks = rng.standard_normal((steps, n)).tolist() if noise_scale > 0.0 else None
+    kicks = rng.standard_normal((steps, n)).tolist() if noise_scale > 0.0 and rng is not None else None
     for step in range(steps):
         new = single if steps == 1 else _sweep(w, alpha, others, inv_tau, h)
         if kicks is not None:

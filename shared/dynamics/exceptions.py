@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from shared.exceptions import MobmanError
 
-class DynamicsError(ValueError):
+
+class DynamicsError(MobmanError, ValueError):
     """Base class: an input to a dynamics function is not what it expects."""
 
 

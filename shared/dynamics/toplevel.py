@@ -59,10 +59,19 @@ def toplevel_competition(d_tar: float, q_cur, q_home, p: TopLevelParams) -> TopL
     return TopLevelCompetition(alpha, gamma)
 
 
-def fuse_wheels(w_mobile: float, u_left: float, u_right: float) -> tuple[float, float]:
-    """Eq. 1: u_mobile = w_mobile (u_left, u_right). |w| is used: the sign of w carries no meaning."""
-    s = min(1.0, abs(w_mobile))
-    return s * u_left, s * u_right
+def mobile_scale(w_mobile: float) -> float:
+    """Eq. 1's factor: |w_mobile| clipped to 1 (the sign of w carries no meaning)."""
+    return min(1.0, abs(w_mobile))
+
+
+def fuse_platform_motion(w_mobile: float, v: float, yaw_rate: float) -> tuple[float, float]:
+    """Eq. 1: u_mobile = w_mobile u_platform, applied to the body velocity (v, yaw rate).
+
+    The wheel speeds are linear in the body velocity, so scaling it scales
+    (u_left, u_right) exactly as the paper writes Eq. 1.
+    """
+    s = mobile_scale(w_mobile)
+    return s * v, s * yaw_rate
 
 
 def fuse_joint_velocities(w_acquisition: float, qd_acquisition, w_retract: float, qd_retract) -> np.ndarray:

@@ -7,7 +7,13 @@ Build (:func:`build_ik` → :class:`IKProblem`) is separate from solving
 from shared.ik.exceptions import IKError, IKInputError, IKSolveError
 from shared.ik.limits import VelocityBox, braking_velocity_bound, velocity_box
 from shared.ik.params import IKParams
-from shared.ik.problem import IKProblem, PointTask, build_ik, nullspace_projector, objective
+from shared.ik.problem import (
+    IKProblem,
+    PointTask,
+    build_ik,
+    nullspace_projector,
+    objective,
+)
 from shared.ik.solve_box import solve_box_qp, solve_ik_box
 from shared.ik.solve_clarabel import solve_ik_clarabel
 from shared.ik.solve_cvxpy import solve_ik_cvxpy

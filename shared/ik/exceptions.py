@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from shared.exceptions import MobmanError
 
-class IKError(Exception):
+
+class IKError(MobmanError):
     """Base class of every error raised by ``shared.ik``."""
 
 

@@ -16,7 +16,7 @@ from services.arm_control.step import ArmInputs, arm_step, base_in_world, initia
 from shared import kinematics
 from shared.geometry import rotation_log
 from shared.ik import IKSolveError
-from sim.arm import ArmState as SimArm
+from sim.arm import SimArmState as SimArm
 from sim.arm import step_arm
 
 DT = 0.05

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from services.localization.lines import map_lines_from_segments
-from services.localization.localizer import LocalizerParams, OdomReading, ScanReading, initial_state, localize_step
+from services.localization.step import LocalizerParams, OdomReading, ScanReading, initial_state, localize_step
 from shared.geometry import wrap_angle
 from shared.robot import WHEEL_DIAMETER, WHEELBASE
 from shared.scenario import DEFAULT_SCENARIO, load_scenario

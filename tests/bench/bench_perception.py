@@ -29,7 +29,7 @@ sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..",
 
 from services.perception.detect import detect_marker  # noqa: E402
 from services.perception.ibvs import desired_features  # noqa: E402
-from services.perception.marker_geometry import marker_centre, pregrasp_tool_pose  # noqa: E402
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose  # noqa: E402
 from services.perception.step import PerceptionConfig, perceive  # noqa: E402
 from shared.robot import camera_in_tool, camera_matrix  # noqa: E402
 from shared.scenario import DEFAULT_SCENARIO, load_scenario  # noqa: E402

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from services.platform_control.control import ControlSettings, TickInputs, control_step, initial_state
+from services.platform_control.step import ControlSettings, TickInputs, control_step, initial_state
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from sim import sensors
 from sim.world import World

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared.dynamics import TopLevelParams, fuse_joint_velocities, fuse_wheels, retract_velocity
+from shared.dynamics import TopLevelParams, fuse_joint_velocities, fuse_platform_motion, retract_velocity
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.exceptions import ParameterError, ShapeError
 from shared.dynamics.toplevel import (
@@ -85,8 +85,8 @@ def test_mobile_comes_back_on_when_the_base_drifts_off_the_stand_point():
 
 
 def test_fusion_eq1_eq2():
-    assert fuse_wheels(0.5, 2.0, -1.0) == (1.0, -0.5)
-    assert fuse_wheels(-0.5, 2.0, -1.0) == (1.0, -0.5)  # |w|
+    assert fuse_platform_motion(0.5, 2.0, -1.0) == (1.0, -0.5)
+    assert fuse_platform_motion(-0.5, 2.0, -1.0) == (1.0, -0.5)  # |w|
     qd = fuse_joint_velocities(0.25, np.ones(7), 0.5, np.full(7, 2.0))
     assert qd == pytest.approx(np.full(7, 1.25))
     with pytest.raises(ShapeError):

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from services.localization.localizer import OdomReading, ScanReading
+from services.localization.step import OdomReading, ScanReading
 from services.localization.odometry import MotionNoise
 from shared.geometry import wrap_angle
 from shared.robot import LASER_MOUNT, LASER_RANGE_MAX, LASER_RESOLUTION, WHEELBASE

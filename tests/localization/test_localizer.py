@@ -10,7 +10,7 @@ from scipy.stats import chi2
 
 from services.localization.exceptions import SettingsError
 from services.localization.lines import map_lines_from_segments
-from services.localization.localizer import (
+from services.localization.step import (
     LocalizerParams,
     OdomReading,
     ScanReading,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from services.localization.exceptions import SettingsError
+from services.localization.exceptions import LocalizationSettingsError
 from services.localization.service import Localization
 from shared import codec, messages
 from shared.exceptions import MobmanError
@@ -43,14 +43,14 @@ def test_settings():
     np.testing.assert_allclose(svc.state.mean, [2, 1, 0.5])
     for bad in (["--initial-pose", "1,2"], ["--initial-pose", "a,b,c"], ["--initial-std", "0.1,0,1"],
                 ["--lost-after-scans", "0"]):
-        with pytest.raises(SettingsError):
+        with pytest.raises(LocalizationSettingsError):
             make_service(*bad)
 
 
 def test_bad_scenario_refused_with_a_named_error(tmp_path):
     path = tmp_path / "broken.toml"
     path.write_text('name = "x"\nseed = "not a number"\n')
-    with pytest.raises(SettingsError) as info:
+    with pytest.raises(LocalizationSettingsError) as info:
         make_service("--scenario", str(path))
     assert isinstance(info.value, MobmanError)  # main_for exits 2 on it
     assert str(path) in str(info.value)  # says which file
@@ -117,7 +117,7 @@ def test_scenario_without_walls_is_refused(tmp_path):
 
 def test_dead_reckoning_telemetry_and_laser_updates_off():
     on, off = make_service(), make_service("--laser-updates", "off")
-    with pytest.raises(SettingsError):
+    with pytest.raises(LocalizationSettingsError):
         make_service("--laser-updates", "maybe")
     world = World.from_scenario(SC, np.random.default_rng(1))
     laser, rng = sensors.LaserConfig(), np.random.default_rng(2)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.perception.marker_geometry import marker_centre, pregrasp_tool_pose
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose
 from shared import kinematics, robot
 from shared.bus import Bus, BusSettings
 from shared.geometry import invert, pose_error

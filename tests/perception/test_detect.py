@@ -8,7 +8,7 @@ import pytest
 
 from services.perception.detect import NOT_VISIBLE, DetectorParams, detect_marker, shape_stats
 from services.perception.exceptions import ImageError
-from services.perception.marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
 from shared.robot import CAMERA_HEIGHT, CAMERA_WIDTH, camera_in_tool, camera_matrix
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from sim.camera import render_camera

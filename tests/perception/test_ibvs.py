@@ -7,7 +7,7 @@ import pytest
 
 from services.perception.detect import detect_marker
 from services.perception.ibvs import ServoParams, desired_features, servo_twist
-from services.perception.marker_geometry import marker_centre, pregrasp_tool_pose
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose
 from shared.robot import CAMERA_IN_TOOL, PREGRASP_STANDOFF, camera_in_tool, camera_matrix
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from sim.camera import render_camera

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from services.perception.ibvs import desired_features
-from services.perception.marker_geometry import marker_centre, pregrasp_tool_pose
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose
 from services.perception.service import Perception
 from shared import codec, messages
 from shared.robot import camera_in_tool, camera_matrix

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from services.platform_control.control import ControlSettings, TickInputs, control_step, initial_state
+from services.platform_control.step import ControlSettings, TickInputs, control_step, initial_state
 from shared.scenario import load_scenario
 from sim import sensors
 from sim.world import Commands, World

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from services.platform_control.control import ControlSettings, TickInputs, control_step, initial_state, travel_to_contact
+from services.platform_control.step import ControlSettings, TickInputs, control_step, initial_state, travel_to_contact
 from shared import robot
 from shared.dynamics import body_velocity
 

@@ -20,7 +20,7 @@ commands = st.lists(
 @settings(max_examples=150, deadline=None)
 @given(commands, st.floats(0.005, 0.1), st.lists(st.floats(-1, 1), min_size=7, max_size=7))
 def test_limits_hold_for_any_command_sequence(cmds, dt, q_frac):
-    state = arm.ArmState(np.array(q_frac) * Q_LIM, np.zeros(7))
+    state = arm.SimArmState(np.array(q_frac) * Q_LIM, np.zeros(7))
     for cmd in cmds:
         new, counts = arm.step_arm(state, cmd, dt)
         assert np.all(np.abs(new.q) <= Q_LIM + 1e-12)
@@ -32,7 +32,7 @@ def test_limits_hold_for_any_command_sequence(cmds, dt, q_frac):
 
 def test_pushing_into_a_limit_brakes_and_stops_at_it():
     dt = 0.05
-    state = arm.ArmState(np.zeros(7), np.zeros(7))
+    state = arm.SimArmState(np.zeros(7), np.zeros(7))
     total = arm.ArmLimitCounts(0, 0, 0, 0)
     for _ in range(400):
         state, c = arm.step_arm(state, V_LIM * 2, dt)
@@ -44,7 +44,7 @@ def test_pushing_into_a_limit_brakes_and_stops_at_it():
 
 def test_feasible_command_is_followed_exactly():
     dt = 0.05
-    state = arm.ArmState(np.zeros(7), np.zeros(7))
+    state = arm.SimArmState(np.zeros(7), np.zeros(7))
     cmd = np.full(7, 0.2)  # below every limit, reachable in one step (0.2 < 5.2 * 0.05)
     new, counts = arm.step_arm(state, cmd, dt)
     np.testing.assert_allclose(new.qd, cmd)
@@ -53,7 +53,7 @@ def test_feasible_command_is_followed_exactly():
 
 
 def test_non_finite_commands_count_as_zero_and_are_counted():
-    new, counts = arm.step_arm(arm.ArmState(np.zeros(7), np.zeros(7)), [np.nan] + [0.0] * 6, 0.05)
+    new, counts = arm.step_arm(arm.SimArmState(np.zeros(7), np.zeros(7)), [np.nan] + [0.0] * 6, 0.05)
     assert counts.invalid == 1 and np.all(new.qd == 0.0)
 
 

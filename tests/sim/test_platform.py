@@ -22,7 +22,7 @@ def test_wheel_speeds_invert_eq_9_10():
 
 
 def _drive(u, seconds, dt=0.05, noise=False, rng=None, com=0.0):
-    state = pm.PlatformState(0.0, 0.0, 0.0)
+    state = pm.SimPlatformState(0.0, 0.0, 0.0)
     t = 0.0
     for _ in range(int(round(seconds / dt))):
         cmd = pm.WheelCommand(u[0], u[1], t)
@@ -51,7 +51,7 @@ def test_turning_in_place_follows_the_yaw_rate():
 
 
 def test_stale_command_is_treated_as_zero():
-    state = pm.PlatformState(0.0, 0.0, 0.0, v=0.5)
+    state = pm.SimPlatformState(0.0, 0.0, 0.0, v=0.5)
     cmd = pm.WheelCommand(1.0, 1.0, stamp=0.0)
     # the bridge's time-out (0.2 s) comes before the RMP's own hold (0.4 s)
     assert robot.BRIDGE_COMMAND_TIMEOUT < robot.COMMAND_TIMEOUT
@@ -78,7 +78,7 @@ def test_slip_and_noise_make_odometry_differ_from_the_truth_reproducibly():
 
 
 def test_arm_reaching_forward_makes_the_base_drift_forward_with_a_lag():
-    s = pm.PlatformState(0.0, 0.0, 0.0)
+    s = pm.SimPlatformState(0.0, 0.0, 0.0)
     t, dt, shift = 0.0, 0.05, 0.3  # the arm CoM moves 0.3 m forward
     xs = []
     for _ in range(200):
@@ -98,7 +98,7 @@ def test_arm_reaching_forward_makes_the_base_drift_forward_with_a_lag():
 @given(st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size=1, max_size=40),
        st.floats(0.01, 0.2))
 def test_speed_and_acceleration_limits_are_never_exceeded(commands, dt):
-    s = pm.PlatformState(1.0, 2.0, 0.3)
+    s = pm.SimPlatformState(1.0, 2.0, 0.3)
     t = 0.0
     for u_left, u_right in commands:
         new, _ = pm.step_platform(s, pm.WheelCommand(u_left, u_right, t), t, dt, 0.0, 0.0,

@@ -58,6 +58,14 @@ services:
       - ${MOBMAN_TLS_CERTS:-./deploy/zenoh/tls-acl/certs}/ca.pem:/tls/ca.pem:ro
       - ${MOBMAN_TLS_CERTS:-./deploy/zenoh/tls-acl/certs}/coordinator:/tls/self:ro
 
+  evaluator:
+    # a listener: it uses the read-only monitor certificate
+    environment: *tls-env
+    volumes:
+      - ./runs:/runs
+      - ${MOBMAN_TLS_CERTS:-./deploy/zenoh/tls-acl/certs}/ca.pem:/tls/ca.pem:ro
+      - ${MOBMAN_TLS_CERTS:-./deploy/zenoh/tls-acl/certs}/monitor:/tls/self:ro
+
   sim:
     environment: *tls-env
     volumes:

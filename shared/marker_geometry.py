@@ -15,10 +15,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shared.exceptions import GeometryError
 from shared.geometry import invert, transform
 from shared.robot import MARKER_BAND_HEIGHT, MARKER_HEIGHT_FRACTION, PREGRASP_STANDOFF
-
-from .exceptions import GeometryError
 
 ARC_SAMPLES = 33  # points per visible arc: chord error r(1-cos(pi/64)) < 0.1 mm for r <= 0.1 m
 

@@ -29,11 +29,19 @@ import numpy as np
 
 from services.platform_control.exceptions import ScanError
 from services.platform_control.obstacles import scan_to_obstacles
-from shared import robot
-from shared.dynamics import PlatformParams, PlatformState, initial_platform_state, platform_step, wheel_speeds
+from shared import keys, robot
+from shared.dynamics import (
+    PlatformParams,
+    PlatformState,
+    fuse_platform_motion,
+    initial_platform_state,
+    mobile_scale,
+    platform_step,
+    wheel_speeds,
+)
 from shared.dynamics.exceptions import DynamicsError
 
-INPUT_KEYS = ("state/pose", "sensor/scan", "coord/plan", "coord/weights")
+INPUT_KEYS = (keys.POSE, keys.SCAN, keys.PLAN, keys.WEIGHTS)
 
 
 @dataclass(frozen=True)
@@ -197,8 +205,8 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     except (ScanError, DynamicsError):
         return _stop(state, dt, s, "error")
 
-    w_mobile = min(1.0, abs(float(inputs.weights["w_mobile"])))  # Eq. 1
-    v_des, yaw_des = w_mobile * res.v, w_mobile * res.phi_dot
+    w_mobile = mobile_scale(float(inputs.weights["w_mobile"]))
+    v_des, yaw_des = fuse_platform_motion(w_mobile, res.v, res.phi_dot)  # Eq. 1
     r_obs = robot.FOOTPRINT_RADIUS + obs.d
     seen = np.column_stack([r_obs * np.cos(obs.bearing), r_obs * np.sin(obs.bearing)])  # platform frame
     blind, memory = update_blind_memory(state.blind, seen, (x, y, theta), dt, s)

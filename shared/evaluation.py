@@ -1,4 +1,4 @@
-"""The run recorder: joins the streams of a run tick by tick and writes DESIGN §6 outputs.
+"""The run's evaluation: joins the streams of a run tick by tick and writes its outputs (docs/outputs.md).
 
 It listens (never commands): truth/state, truth/events, coord/weights,
 coord/plan, state/pose and the controllers' telemetry. Rows are assembled per
@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from shared import keys
+from shared.geometry import wrap_angle
 from shared.kinematics import VELOCITY_LIMITS
-from shared.scenario import Scenario
+from shared.scenario import PLACE_TOLERANCE, Scenario
 
-PLACE_TOLERANCE_M = 0.05  # DESIGN §6: placed within 5 cm
 TIMELINE_COLUMNS = [
     "t", "w_mobile", "w_acquisition", "w_retract",
     "platform_w_tar", "platform_w_obs", "arm_w_tar", "arm_w_obs",
@@ -30,17 +31,13 @@ TIMELINE_COLUMNS = [
 ]
 # Which message field fills which timeline column.
 SOURCES = {
-    "coord/weights": {"w_mobile": "w_mobile", "w_acquisition": "w_acquisition", "w_retract": "w_retract"},
-    "state/pose": {"est_x": "x", "est_y": "y", "est_theta": "theta"},
-    "coord/plan": {"phase": "phase"},
-    "truth/state": {"true_x": "x", "true_y": "y", "true_theta": "theta"},
-    "telemetry/platform_control/state": {"platform_w_tar": "w_tar", "platform_w_obs": "w_obs"},
-    "telemetry/arm_control/tool": {"arm_w_tar": "w_tar", "arm_w_obs": "w_obs"},
+    keys.WEIGHTS: {"w_mobile": "w_mobile", "w_acquisition": "w_acquisition", "w_retract": "w_retract"},
+    keys.POSE: {"est_x": "x", "est_y": "y", "est_theta": "theta"},
+    keys.PLAN: {"phase": "phase"},
+    keys.TRUTH_STATE: {"true_x": "x", "true_y": "y", "true_theta": "theta"},
+    keys.telemetry("platform_control", "state"): {"platform_w_tar": "w_tar", "platform_w_obs": "w_obs"},
+    keys.telemetry("arm_control", "tool"): {"arm_w_tar": "w_tar", "arm_w_obs": "w_obs"},
 }
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass
@@ -55,12 +52,12 @@ class RunRecorder:
     started_wall: float = field(default_factory=time.monotonic)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
-    KEYS = tuple(SOURCES) + ("truth/events",)
+    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS,)
 
     def on_message(self, key: str, msg: dict) -> None:
         """Bus callback: store only (it runs on a zenoh thread)."""
         with self._lock:
-            if key == "truth/events":
+            if key == keys.TRUTH_EVENTS:
                 self.events.append(msg)
                 return
             tick = msg.get("tick")
@@ -71,7 +68,7 @@ class RunRecorder:
                 value = msg.get(name)
                 if value is not None:
                     row[column] = value if isinstance(value, str) else float(value)
-            if key == "truth/state":
+            if key == keys.TRUTH_STATE:
                 row["t"] = float(msg.get("t", msg["stamp"]))
                 self.last_truth = msg
                 self.max_tick = max(self.max_tick, tick)
@@ -79,7 +76,7 @@ class RunRecorder:
                 self.max_qd_ratio = max(self.max_qd_ratio, float(np.max(np.abs(qd) / VELOCITY_LIMITS)))
                 row["_platform_clearance"] = float(msg.get("platform_clearance", math.inf))
                 row["_arm_clearance"] = float(msg.get("arm_clearance", math.inf))
-            elif key == "coord/plan":
+            elif key == keys.PLAN:
                 self.last_plan = msg
 
     # -- results -------------------------------------------------------------
@@ -107,7 +104,7 @@ class RunRecorder:
             releases = [e for e in events if e.get("kind") == "release" and e.get("object") == task.pick]
             final = objects.get(task.pick)
             error = float(np.linalg.norm(np.asarray(final) - task.place)) if final is not None else math.inf
-            placed = bool(releases) and truth.get("holding") != task.pick and error <= PLACE_TOLERANCE_M
+            placed = bool(releases) and truth.get("holding") != task.pick and error <= PLACE_TOLERANCE
             results.append({
                 "pick": task.pick,
                 "picked": bool(grasps),
@@ -126,7 +123,7 @@ class RunRecorder:
         for r in rows:
             if all(isinstance(r[c], float) and math.isfinite(r[c]) for c in ("true_x", "true_y", "est_x", "est_y")):
                 errors.append(math.hypot(r["true_x"] - r["est_x"], r["true_y"] - r["est_y"]))
-                heading.append(math.degrees(abs(wrap(r["true_theta"] - r["est_theta"]))))
+                heading.append(math.degrees(abs(float(wrap_angle(r["true_theta"] - r["est_theta"])))))
         collisions = [e for e in self.events if e.get("kind") == "collision"]
         counters = truth.get("counters", {})
         sim_time = rows[-1]["t"] if rows else 0.0
@@ -189,6 +186,16 @@ class RunRecorder:
         tmp.write_text(json.dumps(metrics, indent=2) + "\n")
         tmp.replace(out / "metrics.json")
         return metrics
+
+
+def run_end(recorder: RunRecorder) -> str | None:
+    """How the run has ended, as far as the recorder has heard: "done", "max_time" or None (still going)."""
+    plan, truth = recorder.last_plan or {}, recorder.last_truth or {}
+    if plan.get("phase") == "done":
+        return "done"
+    if truth.get("t", 0.0) >= recorder.scenario.max_time:
+        return "max_time"
+    return None
 
 
 def _rms(values: list[float]) -> float | None:

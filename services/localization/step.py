@@ -15,7 +15,7 @@ import numpy as np
 from shared.robot import LASER_MOUNT
 
 from .ekf import CHI2_2DOF_99, update_with_line
-from .exceptions import SettingsError
+from .exceptions import LocalizationSettingsError
 from .lines import ExtractionParams, MapLine, extract_line, scan_points
 from .odometry import DISTANCE_WRAP_SPAN, MotionNoise, predict_pose, wheel_increment
 
@@ -79,7 +79,7 @@ class LineReport(NamedTuple):
     """Per map line: index, reason ("ok", "few_wide", "few_narrow", "short", "gated"), gate counts and sizes,
     innovation (2,) or None, mahalanobis2 or None."""
 
-    index: int
+    index: int  # type: ignore[assignment]  # the map line's index, shadowing tuple.index
     reason: str
     wide_count: int
     narrow_count: int
@@ -103,9 +103,9 @@ def initial_state(pose: np.ndarray, std: np.ndarray) -> LocalizerState:
     pose = np.asarray(pose, dtype=float).reshape(-1)
     std = np.asarray(std, dtype=float).reshape(-1)
     if pose.shape != (3,) or std.shape != (3,) or not np.all(np.isfinite(pose)):
-        raise SettingsError(f"initial pose and std must be 3 finite values, got {pose} and {std}")
+        raise LocalizationSettingsError(f"initial pose and std must be 3 finite values, got {pose} and {std}")
     if np.any(std <= 0.0):
-        raise SettingsError(f"initial standard deviations must be > 0, got {std}")
+        raise LocalizationSettingsError(f"initial standard deviations must be > 0, got {std}")
     return LocalizerState(pose.copy(), np.diag(std**2))
 
 
