@@ -5,11 +5,11 @@ import math
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared import codec, messages
 from shared.exceptions import DecodeError, MessageError
-
 from tests.foundation.strategies import valid_message
 
 KEYS = sorted(messages.SCHEMAS)

@@ -1,0 +1,151 @@
+"""The runtime's lockstep logic on the in-memory transport (shared/transport.py): fast, no network.
+
+The same ServiceRunner and TickInbox as over Zenoh (tests/foundation/
+test_runtime_integration.py keeps the real-Zenoh path covered); here a
+MemoryHub carries the messages, so each case runs in milliseconds.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from shared import keys
+from shared.bus import Bus, BusSettings
+from shared.runtime import Input, Node, Service, Settings, StepContext
+from shared.transport import MemoryHub, key_matches
+from tests.conftest import wait_until
+
+
+class Echo(Service):
+    """Steps on odometry (required) and the plan one tick late (lag 1); publishes what it saw."""
+
+    name = "echo"
+    inputs = {keys.ODOM: Input(), keys.PLAN: Input(lag=1, required=False)}
+
+    def __init__(self, settings):
+        super().__init__(settings)
+        self.contexts: list[StepContext] = []
+
+    def step(self, ctx: StepContext) -> dict[str, dict]:
+        self.contexts.append(ctx)
+        return {keys.telemetry("echo", "seen"): {"tick": ctx.tick, "fresh": sorted(ctx.fresh_keys)}}
+
+
+def odom(**kw) -> dict:
+    return dict(v_left=0.0, v_right=0.0, dist_left=0.0, dist_right=0.0, yaw_rate=0.0, pitch=0.0, **kw)
+
+
+@pytest.fixture
+def hub():
+    return MemoryHub()
+
+
+def bus_on(hub: MemoryHub, name: str) -> Bus:
+    return Bus(BusSettings(robot="mem"), name=name, transport=hub.transport())
+
+
+@pytest.fixture
+def running(hub):
+    """An Echo service on its own thread, in lockstep, with a 0.3 s lockstep timeout."""
+    settings = Settings(name="echo", bus=BusSettings(robot="mem"), lockstep_timeout=0.3)
+    service = Echo(settings)
+    node = Node(settings, install_signals=False, announce=False, bus_factory=lambda s, n: bus_on(hub, n))
+    node.__enter__()
+    service.activate(node)
+    node.announce()
+    thread = threading.Thread(target=service.run, args=(node,), daemon=True)
+    thread.start()
+    yield service, node
+    node.stopping.set()
+    thread.join(5)
+    node.__exit__(None, None, None)
+
+
+def test_key_expressions_match_as_zenoh_does():
+    assert key_matches("mobman/r/*", "mobman/r/clock")
+    assert not key_matches("mobman/r/*", "mobman/r/sensor/odom")
+    assert key_matches("mobman/r/**", "mobman/r/sensor/odom")
+    assert key_matches("mobman/**/odom", "mobman/r/sensor/odom")
+    assert not key_matches("mobman/r/alive/*", "mobman/q/alive/sim")
+
+
+def test_lockstep_steps_once_per_tick_when_its_inputs_are_in(hub, running):
+    service, node = running
+    with bus_on(hub, "sim") as sim:
+        for tick in range(3):
+            sim.publish(keys.ODOM, odom(), stamp=tick * 0.05, tick=tick)
+            sim.publish(keys.CLOCK, {"tick": tick, "dt": 0.05, "mode": "lockstep"}, stamp=tick * 0.05, tick=tick)
+            wait_until(lambda t=tick: len(service.contexts) == t + 1, 5, what=f"step of tick {tick}")
+    assert [c.tick for c in service.contexts] == [0, 1, 2]
+    assert all(c.fresh(keys.ODOM) for c in service.contexts)
+    assert node.health.counters.get("lockstep_timeouts", 0) == 0
+
+
+def test_a_clock_without_its_input_waits_then_steps_stale_and_counts_the_timeout(hub, running):
+    service, node = running
+    with bus_on(hub, "sim") as sim:
+        sim.publish(keys.CLOCK, {"tick": 0, "dt": 0.05, "mode": "lockstep"}, stamp=0.0, tick=0)
+        time.sleep(0.1)
+        assert service.contexts == []  # still waiting for sensor/odom of tick 0
+        wait_until(lambda: len(service.contexts) == 1, 5, what="the stale step after the timeout")
+    assert not service.contexts[0].fresh(keys.ODOM)
+    assert node.health.counters["lockstep_timeouts"] == 1
+
+
+def test_an_absent_input_costs_one_timeout_not_one_per_tick(hub, running):
+    service, node = running
+    with bus_on(hub, "sim") as sim:
+        for tick in range(4):
+            sim.publish(keys.CLOCK, {"tick": tick, "dt": 0.05, "mode": "lockstep"}, stamp=tick * 0.05, tick=tick)
+            wait_until(lambda t=tick: len(service.contexts) == t + 1, 5, what=f"step of tick {tick}")
+        # the first tick waited the whole timeout; the next three only ABSENT_WAIT_S each
+        assert node.health.counters["lockstep_timeouts"] == 1
+        assert all(not c.fresh(keys.ODOM) for c in service.contexts)
+        sim.publish(keys.ODOM, odom(), stamp=0.2, tick=4)
+        sim.publish(keys.CLOCK, {"tick": 4, "dt": 0.05, "mode": "lockstep"}, stamp=0.2, tick=4)
+        wait_until(lambda: len(service.contexts) == 5, 5, what="step of tick 4")
+    assert service.contexts[-1].fresh(keys.ODOM)
+
+
+def test_a_lagged_input_is_taken_from_the_tick_before(hub, running):
+    service, _node = running
+    plan = {"phase": "approach", "task": 0, "platform_target": None, "tool_target": None, "visual_servo": False}
+    with bus_on(hub, "coordinator") as coord, bus_on(hub, "sim") as sim:
+        coord.publish(keys.PLAN, plan, stamp=0.0, tick=0)
+        sim.publish(keys.ODOM, odom(), stamp=0.05, tick=1)
+        sim.publish(keys.CLOCK, {"tick": 1, "dt": 0.05, "mode": "lockstep"}, stamp=0.05, tick=1)
+        wait_until(lambda: len(service.contexts) == 1, 5, what="step of tick 1")
+    ctx = service.contexts[0]
+    assert ctx.inputs[keys.PLAN]["tick"] == 0 and ctx.fresh(keys.PLAN)
+
+
+def test_liveliness_is_seen_and_withdrawn_when_a_session_closes(hub, running):
+    service, _node = running
+    other = bus_on(hub, "sim").open()
+    other.declare_token(keys.alive("sim"))
+    with bus_on(hub, "probe") as probe:
+        probe.publish(keys.ODOM, odom(), stamp=0.0, tick=0)
+        probe.publish(keys.CLOCK, {"tick": 0, "dt": 0.05, "mode": "lockstep"}, stamp=0.0, tick=0)
+        wait_until(lambda: len(service.contexts) == 1, 5, what="step of tick 0")
+        assert {"sim", "echo"} <= service.contexts[0].alive
+        other.close()
+        probe.publish(keys.ODOM, odom(), stamp=0.05, tick=1)
+        probe.publish(keys.CLOCK, {"tick": 1, "dt": 0.05, "mode": "lockstep"}, stamp=0.05, tick=1)
+        wait_until(lambda: len(service.contexts) == 2, 5, what="step of tick 1")
+    assert "sim" not in service.contexts[1].alive
+
+
+def test_outputs_and_drops_go_through_the_bus_checks(hub, running):
+    _service, _node = running
+    seen: list[dict] = []
+    with bus_on(hub, "listener") as listener, bus_on(hub, "sim") as sim:
+        listener.subscribe(keys.telemetry("echo", "seen"), lambda _k, m: seen.append(m))
+        sim.publish_bytes(keys.ODOM, b"\x93\x01\x02\x03")  # a msgpack list, not a map: dropped by the service
+        sim.publish(keys.ODOM, odom(), stamp=0.0, tick=0)
+        sim.publish(keys.CLOCK, {"tick": 0, "dt": 0.05, "mode": "lockstep"}, stamp=0.0, tick=0)
+        wait_until(lambda: seen, 5, what="the echo's output")
+    assert seen[0]["tick"] == 0 and keys.ODOM in seen[0]["fresh"]
+    assert _node.bus.drops.snapshot().get("wrong_type", 0) + _node.bus.drops.snapshot().get("undecodable", 0) == 1
