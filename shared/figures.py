@@ -1,4 +1,4 @@
-"""The run figures of DESIGN §6: ``weights.png`` (the paper's Fig. 6) and ``trajectory.png``.
+"""The run figures (docs/outputs.md): ``weights.png`` (the paper's Fig. 6) and ``trajectory.png``.
 
 Both take the timeline rows of ``timeline.csv`` (one dict a tick, values as
 numbers or as the strings ``csv.DictReader`` gives) and write a PNG of a fixed

@@ -1,6 +1,6 @@
 """Forward kinematics and geometric Jacobian of the KUKA LWR 4 with the gripper tool.
 
-Standard Denavit-Hartenberg, all a_i = 0 (PROTOCOLS.md, "KUKA LWR 4 kinematics"):
+Standard Denavit-Hartenberg, all a_i = 0 (docs/protocols.md, "KUKA LWR 4 kinematics and limits"):
 frame i is frame i-1 rotated by q_i about z, moved d_i along z, then rotated
 alpha_i about the new x. Frame 7 is the flange; the tool centre point is
 ``shared.robot.TOOL_OFFSET`` further along the flange z axis.

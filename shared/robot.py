@@ -14,7 +14,7 @@ Frames (all right-handed, metres, radians):
   (camera z) along the tool z axis, image u along camera x, v along camera y.
 
 The numbers are chosen to be close to the real robot (RMP200 data sheet,
-KUKA LWR 4 DH table in PROTOCOLS.md, Schunk PG70 gripper); see docs/parameters.md.
+KUKA LWR 4 DH table in docs/protocols.md, Schunk PG70 gripper); see docs/parameters.md.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ LASER_RESOLUTION = 0.01  # m, centimetre mode
 ARM_MOUNT = (0.05, 0.0, 0.62)  # x, y, z of the arm base in the platform frame (base z up)
 TOOL_OFFSET = 0.16  # m, flange to the tool centre point (PG70 with fingers)
 # rad, the retract configuration: folded forward over the base, the tool 0.42 m ahead of the
-# arm base at 0.2 m above it, pointing down. DESIGN §5 shows (0, 0.6, 0, -1.6, 0, 0.9, 0),
+# arm base at 0.2 m above it, pointing down. docs/arm.md shows the older example (0, 0.6, 0, -1.6, 0, 0.9, 0),
 # which folds the arm backwards (tool 0.55 m behind the base, outside the footprint) and
 # leaves front targets at the elbow and wrist limits; see docs/arm.md.
 ARM_HOME = (0.0, -0.3, 0.0, 2.0, 0.0, -0.8, 0.0)

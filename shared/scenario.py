@@ -1,4 +1,4 @@
-"""Scenario files (DESIGN §5): loading, validation and the static geometry they describe.
+"""Scenario files (docs/scenarios.md): loading, validation and the static geometry they describe.
 
 A scenario is a TOML file; ``load_scenario(path)`` returns a frozen ``Scenario`` or raises
 ``ScenarioError(file, field, message)`` naming the offending field (``obstacles[2].center``).

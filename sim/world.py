@@ -22,7 +22,7 @@ from sim import platform as platform_model
 # The gripper capsule may touch an object whose axis is this close to the tool centre point
 # (horizontally): the object is in the gripper's mouth, being grasped.
 GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
-# A task is placed when its object comes to rest this close to the place (DESIGN §6 success).
+# A task is placed when its object comes to rest this close to the place (docs/outputs.md: success).
 # People do not walk into a robot: a mover whose next step would bring it closer than this to the
 # platform or the arm (seen from above), and closer than it is now, waits for the robot instead.
 # A contact with a mover is therefore always the robot's doing.

@@ -1,4 +1,4 @@
-"""The arm control service (issue 7): the shell around ``arm_step``.
+"""The arm control service: the shell around ``arm_step``.
 
 Inputs: sensor/joints (tick k), state/pose, coord/plan, coord/weights (tick
 k − 1: the coordinator's previous decision, so the arm never waits on the

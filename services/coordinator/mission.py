@@ -1,6 +1,6 @@
 """Task sequencing: which targets the behaviours get, phase by phase. Pure, no I/O.
 
-For each task of the scenario (DESIGN §5; issue: approach, acquire, grasp,
+For each task of the scenario (docs/scenarios.md: approach, acquire, grasp,
 retract, approach the place, place, next):
 
     approach  platform → stand point of the object; tool → pre-grasp pose

@@ -1,6 +1,6 @@
 """Joint-position commanding for FRI: what to send back each cycle. Pure: arrays in, arrays out.
 
-Rules (PROTOCOLS.md): outside CMD, or with the drives off, mirror the KRC's
+Rules (docs/protocols.md): outside CMD, or with the drives off, mirror the KRC's
 commanded position + offset so both sides stay in step. In CMD, with quality >= OK
 and a fresh ``cmd/arm``, integrate q̇ (clipped to the velocity limits) over the
 command sample time and clip to the joint limits; otherwise hold the last command.

@@ -1,4 +1,4 @@
-"""FRI 1.x datagram codec (PROTOCOLS.md, KUKA LWR 4 section). Pure: bytes <-> numpy records.
+"""FRI 1.x datagram codec (docs/protocols.md, KUKA LWR 4 section). Pure: bytes <-> numpy records.
 
 Little-endian, 4-byte aligned, float32. The layouts are numpy structured dtypes so
 every field sits at the byte offset the KRC uses; ``itemsize`` checks the totals

@@ -4,7 +4,7 @@ Pure math. The odometry message carries *integrated* wheel distances (m); the
 prediction uses the difference between consecutive messages. Three anomalies are
 detected (see docs/localization.md):
 
-* wrap-around: the RMP200 reports int32 counts at 33215 counts/m (PROTOCOLS.md,
+* wrap-around: the RMP200 reports int32 counts at 33215 counts/m (docs/protocols.md,
   0x403), so the distance wraps by 2**32 / 33215 m ≈ 129 309 m. A jump of about one
   span is unwrapped.
 * reset: the integrators were reset (bridge restart, RMP "reset integrators"
@@ -24,7 +24,7 @@ import numpy as np
 from shared.geometry import wrap_angle
 from shared.robot import WHEELBASE
 
-RMP_DISTANCE_COUNTS_PER_M = 33215.0  # RMP200 integrated wheel distance scale (PROTOCOLS.md 0x403)
+RMP_DISTANCE_COUNTS_PER_M = 33215.0  # RMP200 integrated wheel distance scale (docs/protocols.md, 0x403)
 DISTANCE_WRAP_SPAN = 2.0**32 / RMP_DISTANCE_COUNTS_PER_M  # m, one int32 wrap in metres
 RESET_NEAR_ZERO = 0.05  # m, readings this close to zero after a jump count as a reset
 

@@ -19,7 +19,7 @@ from .exceptions import LocalizationSettingsError
 from .lines import ExtractionParams, MapLine, extract_line, scan_points
 from .odometry import DISTANCE_WRAP_SPAN, MotionNoise, predict_pose, wheel_increment
 
-RMP_WHEEL_SPEED_MAX = 3.6  # m/s, a little above the RMP200's 3.54 m/s top speed (PROTOCOLS.md)
+RMP_WHEEL_SPEED_MAX = 3.6  # m/s, a little above the RMP200's 3.54 m/s top speed (docs/protocols.md)
 
 
 @dataclass(frozen=True)

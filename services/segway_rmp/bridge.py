@@ -53,7 +53,7 @@ class RmpSettings:
     bitrate: int = 500000
     rate: float = 50.0  # Hz of 0x413 (the RMP wants 10-300 ms; 50-100 Hz is the brief)
     cmd_timeout: float = 0.2  # s: cmd/wheels older than this is stale (4 periods of 20 Hz control)
-    turn_scale: str = "deg7.8"  # counts per turn unit of 0x413; sources disagree (PROTOCOLS.md)
+    turn_scale: str = "deg7.8"  # counts per turn unit of 0x413; sources disagree (docs/protocols.md)
     velocity_scale: int = 16  # config 10, ×1/16 of the RMP's maximum
     operational_mode: int = p.OperationalMode.TRACTOR
     device_timeout: float = 0.2  # s without a status frame: the RMP counts as lost

@@ -6,7 +6,7 @@ udp_multicast is not allowed). With slcan the bridge opens the pty's slave path
 with ``--interface slcan --channel <path>``; the emulator speaks Lawicel ASCII on
 the master.
 
-The model follows PROTOCOLS.md: it holds a command for ``robot.COMMAND_TIMEOUT``
+The model follows docs/protocols.md: it holds a command for ``robot.COMMAND_TIMEOUT``
 (0.4 s), then ramps speed and turn to zero; it moves only in tractor mode; it
 starts disabled so the bridge's start-up configuration matters.
 

@@ -1,4 +1,4 @@
-"""Segway RMP200 CAN codec (PROTOCOLS.md, Segway RMP200 section). Pure: frames in, typed values out.
+"""Segway RMP200 CAN codec (docs/protocols.md, Segway RMP200 section). Pure: frames in, typed values out.
 
 16-bit fields are big-endian slots ``s = d[2s] << 8 | d[2s+1]``; 32-bit values are
 two slots, low word first: ``slot1 << 16 | slot0``.
@@ -57,7 +57,7 @@ class RmpScaling:
 RMP200 = RmpScaling()
 RMP50_100 = RmpScaling(per_mps=401.0, per_m=40181.0, per_rev=117031.0, per_nm=1463.0)
 
-# Turn-rate scale of 0x413 in counts per rad/s: sources disagree (PROTOCOLS.md).
+# Turn-rate scale of 0x413 in counts per rad/s: sources disagree (docs/protocols.md).
 TURN_SCALES = {
     "deg7.8": 7.8 * 180.0 / math.pi,  # deg/s × 7.8
     "rad1024pi": 1024.0 / math.pi,  # rad/s × 1024/π
@@ -158,7 +158,7 @@ def decode_into(cycle: RmpCycle, arbitration_id: int, data: bytes, scaling: RmpS
 
 
 def odom_message(cycle: RmpCycle) -> dict:
-    """``sensor/odom`` fields (DESIGN §3)."""
+    """``sensor/odom`` fields (docs/messages.md)."""
     return {
         "v_left": cycle.v_left, "v_right": cycle.v_right,
         "dist_left": cycle.dist_left, "dist_right": cycle.dist_right,

@@ -37,7 +37,7 @@ class LmsSettings:
     unit: int = p.UNIT_CM  # cm: the 8 m mode of shared/robot.py
     ack_timeout: float = 0.06  # s, drivers wait 60 ms for ACK/NAK
     retries: int = 3
-    reply_timeout: float = 1.0  # s, PROTOCOLS.md
+    reply_timeout: float = 1.0  # s, docs/protocols.md
     mode_timeout: float = 3.0  # s, a mode change can take up to 3 s
     baud_switch_wait: float = 0.3  # s, 250-500 ms after a baud change
     scan_timeout: float = 0.5  # s of silence in streaming mode before the device counts as lost
@@ -60,7 +60,7 @@ COUNTER_NAMES = (
 
 
 def scan_message(scan: p.Scan) -> dict:
-    """``sensor/scan`` fields (DESIGN §3) from a decoded scan.
+    """``sensor/scan`` fields (docs/messages.md) from a decoded scan.
 
     ``range_max`` is ``robot.LASER_RANGE_MAX`` (8 m), as in the simulator; farther
     readings (and the mm mode's error codes near 8.19 m) are reported as range_max,

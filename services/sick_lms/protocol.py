@@ -1,4 +1,4 @@
-"""LMS2xx telegram codec (PROTOCOLS.md, SICK LMS291 section). Pure: bytes in, bytes or typed values out.
+"""LMS2xx telegram codec (docs/protocols.md, SICK LMS291 section). Pure: bytes in, bytes or typed values out.
 
 Telegram: STX 0x02 | ADDR | LEN lo | LEN hi | CMD | data | [status] | CRC lo | CRC hi.
 LEN counts CMD + data (+ status in replies); the frame is LEN + 6 bytes.

@@ -1,4 +1,4 @@
-"""``mobman plot FILE.mcap``: weights.png and trajectory.png (DESIGN §6) from a recording.
+"""``mobman plot FILE.mcap``: weights.png and trajectory.png (docs/outputs.md) from a recording.
 
 The timeline is rebuilt from the recorded keys: one row per ``coord/weights``
 message (its ``stamp`` is the row's t), joined with the latest ``truth/state``,

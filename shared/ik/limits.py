@@ -1,4 +1,4 @@
-"""Per-joint velocity box of the IK (PROTOCOLS.md, "The IK of the paper's ref. [23]").
+"""Per-joint velocity box of the IK (docs/protocols.md, "The inverse kinematics of the paper's ref. [23]").
 
 The box for the next control period h is the intersection of what the
 acceleration limit can reach from the current velocity, the velocity limit,

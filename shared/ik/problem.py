@@ -53,7 +53,7 @@ class PointTask(NamedTuple):
 
 
 def build_ik(q, qd_prev, J, xdot, h: float, params: IKParams, point_tasks=()) -> IKProblem:
-    """QP of the paper's ref. [23] IK (PROTOCOLS.md): min ‖W(J q̇ − ẋ)‖² + damping + posture, in a box.
+    """QP of the paper's ref. [23] IK (docs/protocols.md): min ‖W(J q̇ − ẋ)‖² + damping + posture, in a box.
 
     Objective, expanded to ½ q̇ᵀ H q̇ + cᵀ q̇ (constant dropped):
     ``‖W(J q̇ − ẋ)‖² + d‖q̇‖² + p‖N(q̇ − k_p(q_posture − q))‖²`` halved, so

@@ -1,6 +1,6 @@
 """Benchmark of the arm control tick and of the IK solvers.
 
-Run: /work/main/.venv/bin/python tests/bench/bench_arm.py [--ticks N]
+Run: .venv/bin/python tests/bench/bench_arm.py [--ticks N]
 
 1. The full arm tick (``services.arm_control.step.arm_step``: FK + Jacobian,
    obstacle vectors, tool behaviours Eq. 22-32, IK build + solve, retract,

@@ -1,6 +1,6 @@
 """Container figures: cold and warm image builds, `up` to the first tick.
 
-    /work/main/.venv/bin/python tests/bench/bench_docker.py [--runs N] [--skip-cold] [--skip-up]
+    .venv/bin/python tests/bench/bench_docker.py [--runs N] [--skip-cold] [--skip-up]
 
 * cold build: every stage from nothing, under bench-only tags (the project's
   images are left alone): debootstrap base image, wheelhouse download (pip's

@@ -1,6 +1,6 @@
 """Benchmark of shared.dynamics: one platform tick (361 obstacles) and one tool tick (20 obstacles).
 
-Run: /work/main/.venv/bin/python tests/bench/bench_dynamics.py
+Run: .venv/bin/python tests/bench/bench_dynamics.py
 Prints median (p50) and p99 in microseconds. Targets: <= 100 us p50 for each.
 """
 

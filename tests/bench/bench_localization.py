@@ -1,6 +1,6 @@
 """Benchmark and accuracy figures of the localization (paper §III-E), pure (no network).
 
-Run: /work/main/.venv/bin/python tests/bench/bench_localization.py [--scenario FILE] [--beams 181|361]
+Run: .venv/bin/python tests/bench/bench_localization.py [--scenario FILE] [--beams 181|361]
  or: ... bench_localization.py --live tcp/127.0.0.1:7447 [--robot mm1]   (beside a running `mobman run`)
 
 Drives the simulator's own world model (sim.world: wheel slip, odometry noise, balance

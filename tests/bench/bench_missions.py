@@ -5,7 +5,7 @@ so a scenario that only succeeds for its own seed shows up here. Prints, per sce
 success count and the median / worst sim time, wall time and place error, and every failure's
 summary line.
 
-Run: /work/main/.venv/bin/python tests/bench/bench_missions.py [--seeds 1 2 3] [--scenario F ...]
+Run: .venv/bin/python tests/bench/bench_missions.py [--seeds 1 2 3] [--scenario F ...]
 """
 
 from __future__ import annotations

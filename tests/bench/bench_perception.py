@@ -1,6 +1,6 @@
 """Benchmark of perception: per-frame processing, camera rendering, servo convergence.
 
-Run: /work/main/.venv/bin/python tests/bench/bench_perception.py [--frames N] [--closed-loop]
+Run: .venv/bin/python tests/bench/bench_perception.py [--frames N] [--closed-loop]
 
 1. Processing of one 320 x 240 frame (``services.perception.step.perceive``: HSV threshold,
    morphology, components, shape tests, moments, servo law) on frames rendered by

@@ -1,6 +1,6 @@
 """Benchmark of one platform-control tick (control_step): scan -> obstacles -> Eq. 8-21 -> limits -> wheels.
 
-Run: /work/main/.venv/bin/python tests/bench/bench_platform_control.py
+Run: .venv/bin/python tests/bench/bench_platform_control.py
 Uses real scans of the bundled paper scenario (181 and 361 beams) from the simulator's ray caster.
 Prints median (p50) and p99 in microseconds.
 """

@@ -183,7 +183,7 @@ def bench_zenoh(tmp: Path) -> None:
 
 
 # --- 3. CPU of monitor and recorder on a full-system load --------------------------------
-# (name, payload bytes) of the control keys of DESIGN §3, one message each per tick
+# (name, payload bytes) of the control keys of docs/messages.md, one message each per tick
 CONTROL_KEYS = [("clock", 60), ("odom", 150), ("joints", 200), ("gripper", 60), ("pose", 250), ("marker", 120),
                 ("weights", 200), ("plan", 300), ("wheels", 60), ("arm", 120), ("gripper_cmd", 50), ("truth", 300),
                 ("events", 50), ("scan", 3000)]

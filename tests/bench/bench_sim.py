@@ -6,7 +6,7 @@
    process, this script answering every tick at once with zero commands): simulated seconds per
    wall second, with the camera on every tick and off.
 
-Run: /work/main/.venv/bin/python tests/bench/bench_sim.py [--steps N] [--ticks N]
+Run: .venv/bin/python tests/bench/bench_sim.py [--steps N] [--ticks N]
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ from tests.conftest import wait_until
 
 pytestmark = [pytest.mark.compose, pytest.mark.slow, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S + 900)]
 
-STOP_WITHIN_S = 0.5  # simulated seconds, the requirement of issue 10
+STOP_WITHIN_S = 0.5  # simulated seconds, the stop requirement in docs/docker.md
 CUT_OFF_S = 5.0  # how long a fault lasts (wall s), well beyond the bus lease (2 s)
 ARM_MOVING_QD = 0.05  # rad/s: clearly commanded motion, far above the still threshold
 

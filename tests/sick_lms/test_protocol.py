@@ -1,4 +1,4 @@
-"""LMS2xx telegram codec: exact bytes against the PROTOCOLS.md check values, resynchronisation."""
+"""LMS2xx telegram codec: exact bytes against the check values of docs/protocols.md, resynchronisation."""
 
 import math
 

@@ -21,7 +21,7 @@ def base_dict() -> dict:
         "seed": 1,
         "max_time": 60.0,
         "rate": 20.0,
-        # DESIGN §5's example home (arm folded back over the base): the world tests were laid out
+        # the older example home of docs/arm.md (arm folded back over the base): the world tests were laid out
         # around it, independent of the project's default home (shared/robot.py ARM_HOME)
         "robot": {"start": [1.0, 3.0, 0.0], "arm_home": [0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0]},
         "walls": [dict(w) for w in ROOM],
