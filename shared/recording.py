@@ -8,6 +8,10 @@ Layout of a mobman recording (readable by any MCAP tool, e.g. Foxglove):
   wall time of receipt [ns since the Unix epoch], ``publish_time`` = the
   message's own ``stamp`` (s → ns) when it has a finite, non-negative one, else
   the Zenoh timestamp, else the log time;
+* beside them, optionally, Foxglove channels (topics ``/scan``, ``/tf``, …) with their
+  schemas in the file (protobuf for Foxglove's built-in schemas, JSON schema for the
+  weights), written by ``mobman record`` through shared/foxglove_convert.py;
+  ``iter_messages`` yields only the msgpack channels unless asked for more;
 * chunks of ``CHUNK_SIZE`` bytes, uncompressed (no zstd/lz4 dependency), with
   CRCs, so a file cut short (a killed recorder, a full disk) loses at most the
   chunk being written, and everything before it stays readable.
@@ -26,7 +30,7 @@ import struct
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterator, NamedTuple
+from typing import IO, Callable, Iterator, NamedTuple
 
 import msgpack
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
@@ -68,6 +72,7 @@ class RecordedMessage(NamedTuple):
     log_time_ns: int
     publish_time_ns: int
     sequence: int
+    message_encoding: str = MESSAGE_ENCODING  # the channel's; "msgpack" for mobman keys
 
 
 def publish_time_ns(data: bytes, zenoh_time_ns: int | None, log_time_ns: int) -> int:
@@ -101,9 +106,12 @@ class RecordingWriter:
         if metadata:
             self._writer.add_metadata("mobman", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
+        self._schema_channels: dict[str, int] = {}  # Foxglove topics (write_with_schema)
         self._sequence: dict[int, int] = {}
         self.messages_written = 0
         self.bytes_written = 0
+        self.schema_messages_written = 0
+        self.schema_bytes_written = 0
         self._closed = False
 
     def write(self, key: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
@@ -127,9 +135,27 @@ class RecordingWriter:
         self.messages_written += 1
         self.bytes_written += len(data)
 
+    def write_with_schema(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes,
+                          message_encoding: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+        """Append one message on a channel with a schema (a Foxglove channel); schema and channel on first use."""
+        if self._closed:
+            raise RecordingError(f"{self.path}: write after close")
+        channel_id = self._schema_channels.get(topic)
+        if channel_id is None:
+            schema_id = self._writer.register_schema(name=schema_name, encoding=schema_encoding, data=schema_data)
+            channel_id = self._writer.register_channel(topic=topic, message_encoding=message_encoding, schema_id=schema_id)
+            self._schema_channels[topic] = channel_id
+            self._sequence[channel_id] = 0
+        seq = self._sequence[channel_id]
+        self._sequence[channel_id] = seq + 1
+        self._writer.add_message(channel_id=channel_id, log_time=int(log_time_ns), publish_time=int(publish_time_ns),
+                                 data=data, sequence=seq)
+        self.schema_messages_written += 1
+        self.schema_bytes_written += len(data)
+
     @property
     def keys(self) -> list[str]:
-        """Keys that have a channel so far, in order of first appearance."""
+        """Keys that have a (msgpack) channel so far, in order of first appearance."""
         return list(self._channels)
 
     def flush(self) -> None:
@@ -177,8 +203,12 @@ class QueuedRecorder:
 
     _STOP = object()
 
-    def __init__(self, writer: RecordingWriter, queue_limit_bytes: int = QUEUE_LIMIT_BYTES, flush_every_s: float = 0.5):
+    def __init__(self, writer: RecordingWriter, queue_limit_bytes: int = QUEUE_LIMIT_BYTES, flush_every_s: float = 0.5,
+                 after_write: Callable[[str, bytes, int, int], None] | None = None):
         self.writer = writer
+        # Called on the writer thread after each message is written (key, data, log ns, publish ns):
+        # mobman record adds the Foxglove channels there, off the Zenoh callback.
+        self._after_write = after_write
         self.stats = RecorderStats()
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._queued_bytes = 0
@@ -223,8 +253,11 @@ class QueuedRecorder:
             with self._lock:
                 self._queued_bytes -= len(data)
             try:
-                self.writer.write(key, data, log_time_ns, publish_time_ns(data, zenoh_time_ns, log_time_ns))
+                publish_ns = publish_time_ns(data, zenoh_time_ns, log_time_ns)
+                self.writer.write(key, data, log_time_ns, publish_ns)
                 self.stats.written += 1
+                if self._after_write is not None:
+                    self._after_write(key, data, log_time_ns, publish_ns)
             except (RecordingError, OSError) as exc:
                 # Disk full or the like: keep counting, keep draining, report at close.
                 self.stats.dropped += 1
@@ -280,10 +313,14 @@ class RecordingContents:
     complete: bool  # the footer was reached: the recorder closed the file properly
 
 
-def iter_messages(path: str | Path, metadata_out: dict | None = None) -> Iterator[RecordedMessage]:
+def iter_messages(path: str | Path, metadata_out: dict | None = None,
+                  encodings: tuple[str, ...] | None = (MESSAGE_ENCODING,)) -> Iterator[RecordedMessage]:
     """Yield every message of a recording in file order.
 
-    ``metadata_out``, if given, receives the recording's metadata records.
+    ``metadata_out``, if given, receives the recording's metadata records. ``encodings``: the
+    channels' message encodings to yield (default msgpack only: the mobman keys, not the
+    Foxglove channels beside them); None yields every channel. ``messages_read`` of a
+    damage counts the yielded messages.
 
     Raises:
         NotARecording: the file does not exist, is empty or does not start with the MCAP magic.
@@ -304,7 +341,7 @@ def iter_messages(path: str | Path, metadata_out: dict | None = None) -> Iterato
         fh.seek(0)
         # record_size_limit = the file size: a corrupt length can never make the reader allocate more.
         reader = StreamReader(_ExactReader(fh), validate_crcs=True, record_size_limit=size)
-        channels: dict[int, str] = {}
+        channels: dict[int, tuple[str, str]] = {}
         count = 0
         records = reader.records
         while True:
@@ -321,21 +358,24 @@ def iter_messages(path: str | Path, metadata_out: dict | None = None) -> Iterato
                     detail = f"corrupt: {type(exc).__name__}: {exc}"
                 raise RecordingDamaged(path, count, detail) from exc
             if isinstance(record, Channel):
-                channels[record.id] = record.topic
+                channels[record.id] = (record.topic, record.message_encoding)
             elif isinstance(record, Message):
-                topic = channels.get(record.channel_id)
-                if topic is None:
+                channel = channels.get(record.channel_id)
+                if channel is None:
                     raise RecordingDamaged(path, count, f"message on unknown channel {record.channel_id}")
+                topic, encoding = channel
+                if encodings is not None and encoding not in encodings:
+                    continue
                 count += 1
-                yield RecordedMessage(topic, bytes(record.data), record.log_time, record.publish_time, record.sequence)
+                yield RecordedMessage(topic, bytes(record.data), record.log_time, record.publish_time, record.sequence, encoding)
             elif isinstance(record, Metadata) and metadata_out is not None:
                 metadata_out.update(record.metadata)
             elif isinstance(record, Footer):
                 return
 
 
-def read_recording(path: str | Path) -> RecordingContents:
-    """Read a whole recording, keeping everything before any damage.
+def read_recording(path: str | Path, encodings: tuple[str, ...] | None = (MESSAGE_ENCODING,)) -> RecordingContents:
+    """Read a whole recording, keeping everything before any damage (``encodings`` as ``iter_messages``).
 
     Raises:
         NotARecording: as ``iter_messages``. Damage is returned, not raised.
@@ -343,7 +383,7 @@ def read_recording(path: str | Path) -> RecordingContents:
     metadata: dict[str, str] = {}
     messages: list[RecordedMessage] = []
     try:
-        for msg in iter_messages(path, metadata):
+        for msg in iter_messages(path, metadata, encodings):
             messages.append(msg)
     except RecordingDamaged as damage:
         return RecordingContents(messages, metadata, damage, complete=False)

@@ -5,11 +5,16 @@ decoding); the QueuedRecorder's thread writes. Ctrl-C / SIGTERM / ``--duration``
 stop the subscribers first, then drain the queue and write the MCAP summary
 and footer, so a stopped recording is complete. Exit code 0, or 1 if any
 message was dropped (queue over its limit, write error), 2 on bad input.
+
+Unless ``--no-foxglove``, the robot's messages are also written in Foxglove's schemas
+(shared/foxglove_tap.py), so Foxglove shows the scene, scan, image and plots of the file;
+the world comes from ``--scenario`` (default ``$MOBMAN_SCENARIO``, set by ``mobman run``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import socket
 import sys
@@ -20,7 +25,7 @@ from pathlib import Path
 import zenoh
 
 from shared.commands.monitor import DEFAULT_KEYEXPR, add_connection_arguments, connection_settings, resolve_keyexpr
-from shared.exceptions import SettingsError
+from shared.exceptions import MobmanError, SettingsError
 from shared.recording import QueuedRecorder, RecordingError, RecordingWriter
 
 
@@ -84,6 +89,15 @@ class Recording:
         return self.recorder.close()
 
 
+def _tap_robot(keyexprs: list[str], default: str) -> str:
+    """The robot whose Foxglove channels are written: that of the first expression naming one (mobman/<robot>/…)."""
+    for expr in keyexprs:
+        parts = expr.split("/")
+        if len(parts) >= 2 and parts[0] == "mobman" and parts[1] and "*" not in parts[1] and "$" not in parts[1]:
+            return parts[1]
+    return default
+
+
 def run_record(args: argparse.Namespace) -> int:
     try:
         settings = connection_settings(args)
@@ -99,9 +113,19 @@ def run_record(args: argparse.Namespace) -> int:
         "host": socket.gethostname(),
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    # Foxglove channels beside the msgpack ones (a local addition: the tap runs on the writer thread).
+    scenario_path = args.scenario or os.environ.get("MOBMAN_SCENARIO")
+    metadata["foxglove"] = "off" if args.no_foxglove else "on"
+    tap = None
     try:
-        recorder = QueuedRecorder(RecordingWriter(out, metadata))
-    except RecordingError as exc:
+        writer = RecordingWriter(out, metadata)
+        if not args.no_foxglove:
+            from shared.foxglove_tap import FoxgloveTap
+            from shared.scenario import load_scenario
+
+            tap = FoxgloveTap(writer, _tap_robot(keyexprs, settings.robot), load_scenario(scenario_path) if scenario_path else None)
+        recorder = QueuedRecorder(writer, after_write=tap)
+    except (RecordingError, MobmanError) as exc:
         print(f"mobman record: {exc}", file=sys.stderr)
         return 2
 
@@ -136,6 +160,10 @@ def run_record(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    if tap is not None:
+        print(f"mobman record: Foxglove channels: {tap.stats.written} messages from {tap.stats.converted} converted; "
+              f"{tap.stats.errors} not convertible" + (f" ({tap.stats.last_errors[:3]})" if tap.stats.errors else ""),
+              file=sys.stderr, flush=True)
     return 1 if stats.dropped else 0
 
 
@@ -144,6 +172,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, help="MCAP file to write")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C/SIGTERM)")
     parser.add_argument("--quiet", action="store_true", help="no start-up line")
+    parser.add_argument("--no-foxglove", action="store_true", help="only the msgpack channels, no Foxglove-schema channels")
+    parser.add_argument("--scenario", help="scenario whose world the Foxglove channels draw (default $MOBMAN_SCENARIO; else none)")
     add_connection_arguments(parser)
 
 

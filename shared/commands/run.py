@@ -175,12 +175,15 @@ def run(args: argparse.Namespace) -> int:
     from services.coordinator.recorder import RunRecorder
 
     recorder = RunRecorder(scenario)
+    viewer = None  # --view: the Foxglove viewer, outside `procs` so that its death never ends the mission
     ended_by = "interrupted"
     wall0 = time.monotonic()
     try:
         router = procs.start("router", [sys.executable, "-m", "shared.commands.router", "--listen", args.listen, "--robot", robot])
         _wait_port(host if host not in ("0.0.0.0", "") else "127.0.0.1", port, 15.0, router)
         print(f"mobman run: scenario {scenario.name} (seed {seed}, {mode}); router on {args.listen}; outputs in {out}", flush=True)
+        if args.view:
+            viewer = _start_viewer(args, robot, env, out / "logs")
         with Bus(BusSettings(robot=robot, mode="client", connect=[args.listen]), name="run") as bus:
             alive: set[str] = set()
             bus.watch_liveliness("alive/*", lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
@@ -205,6 +208,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"mobman run: {exc}", file=sys.stderr)
         ended_by = "startup_failed"
     finally:
+        if viewer is not None:
+            _stop_viewer(viewer)
         procs.close()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
@@ -212,6 +217,29 @@ def run(args: argparse.Namespace) -> int:
     metrics = recorder.write(out, wall, ended_by)
     _summary(metrics, out)
     return 0 if metrics["success"] else 1
+
+
+def _start_viewer(args, robot: str, env: dict, log_dir: Path) -> subprocess.Popen:
+    """``mobman view`` as a child (its log in logs/viewer.log); it only listens, so a failing viewer is reported, not fatal."""
+    log = open(log_dir / "viewer.log", "wb")
+    proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "view", "--connect", args.listen, "--robot", robot,
+                             "--port", str(args.view_port)], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    log.close()  # the child holds its own descriptor
+    print(f"mobman run: Foxglove view on ws://127.0.0.1:{args.view_port} (log: {log_dir / 'viewer.log'})", flush=True)
+    return proc
+
+
+def _stop_viewer(proc: subprocess.Popen) -> None:
+    if proc.poll() is not None:
+        print(f"mobman run: the viewer had exited with code {proc.returncode}; see logs/viewer.log", file=sys.stderr)
+        return
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5)
 
 
 def _wait_for(predicate, procs: Processes, interrupted, timeout: float, what: str) -> str:
@@ -284,6 +312,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", help="robot name (default mm1, env MOBMAN_ROBOT)")
     p.add_argument("--max-wall", type=float, help="give up after this many wall seconds")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--view", action="store_true", help="also serve a live Foxglove view (mobman view) on 127.0.0.1:--view-port")
+    p.add_argument("--view-port", type=int, default=8765, help="port of the --view Foxglove WebSocket server (default 8765)")
     p.add_argument("--record", metavar="FILE.mcap", help="also record the run's key space (all but camera frames) into MCAP")
 
 

@@ -1,0 +1,250 @@
+"""``mobman view``: a live Foxglove view of a run, over the Foxglove WebSocket protocol.
+
+It joins the run as a Zenoh client, turns the messages it needs (shared/foxglove_convert.py,
+the same conversion ``mobman record`` writes into recordings) into Foxglove's built-in
+schemas and serves them with the ``foxglove-sdk`` WebSocket server on ``--host:--port``
+(127.0.0.1:8765). Open it in Foxglove with "Open connection" → Foxglove WebSocket →
+``ws://127.0.0.1:8765``; the layout is docs/foxglove-layout.json.
+
+The viewer only listens. Zenoh callbacks append the payload to a bounded queue (camera
+frames: the latest only); one thread decodes, converts and logs. When the queue is full
+the oldest sample is dropped and counted; a sample that cannot be decoded or converted is
+counted too; the view never stops for bad input. The camera is converted to JPEG only
+while a client is subscribed to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import zenoh
+
+from shared.commands.monitor import add_connection_arguments, connection_settings
+from shared.exceptions import MobmanError, SettingsError
+
+DEFAULT_PORT = 8765
+DEFAULT_HOST = "127.0.0.1"
+QUEUE_LEN = 2000  # samples waiting to be converted (a few seconds of the whole system)
+STATS_EVERY_S = 10.0
+
+
+class ViewerStats:
+    """What the viewer did: samples received, converted, dropped (queue full, undecodable, unconvertible)."""
+
+    def __init__(self) -> None:
+        self.received = 0
+        self.converted = 0
+        self.published = 0
+        self.queue_full = 0
+        self.camera_superseded = 0
+        self.camera_skipped = 0  # no client subscribed to the image: not encoded
+        self.bad_payload = 0
+        self.conversion_errors = 0
+        self.last_error = ""
+
+    def line(self) -> str:
+        return (f"received {self.received}, converted {self.converted}, published {self.published} Foxglove messages; "
+                f"dropped: queue full {self.queue_full}, camera superseded {self.camera_superseded}, "
+                f"undecodable {self.bad_payload}, unconvertible {self.conversion_errors}"
+                + (f" (last: {self.last_error})" if self.last_error else ""))
+
+
+class Viewer:
+    """Zenoh subscribers → conversion → Foxglove channels on one foxglove.Context (the server's)."""
+
+    def __init__(self, session: zenoh.Session, robot: str, scenario, context) -> None:
+        from shared import foxglove_convert as fc
+
+        self._fc = fc
+        self.session = session
+        self.prefix = f"mobman/{robot}/"
+        self.converter = fc.Converter(scenario)
+        self.stats = ViewerStats()
+        self.channels = make_channels(context)
+        self._queue: collections.deque = collections.deque()
+        self._camera: tuple[str, bytes] | None = None
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._subs: list[Any] = []
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on a zenoh thread: copy, enqueue, return.
+        key = str(sample.key_expr)[len(self.prefix):]
+        data = sample.payload.to_bytes()
+        with self._lock:
+            self.stats.received += 1
+            if key == "sensor/camera":
+                if self._camera is not None:
+                    self.stats.camera_superseded += 1
+                self._camera = (key, data)
+            else:
+                if len(self._queue) >= QUEUE_LEN:
+                    self._queue.popleft()
+                    self.stats.queue_full += 1
+                self._queue.append((key, data))
+        self._wake.set()
+
+    def start(self) -> "Viewer":
+        for key in self._fc.INPUT_KEYS:
+            self._subs.append(self.session.declare_subscriber(self.prefix + key, self._on_sample))
+        for out in self.converter.world(0.0):
+            self.publish(out)
+        return self
+
+    def stop(self) -> None:
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except zenoh.ZError:
+                pass  # the session is closing
+        self._subs.clear()
+
+    def publish(self, out) -> None:
+        self.channels[out.topic].log(out.message)  # typed channels take the message, JSON ones the dict
+        self.stats.published += 1
+
+    def _next(self) -> tuple[str, bytes] | None:
+        with self._lock:
+            if self._queue:
+                return self._queue.popleft()
+            if self._camera is not None:
+                item, self._camera = self._camera, None
+                return item
+            self._wake.clear()
+            return None
+
+    def process(self, key: str, data: bytes) -> None:
+        """Decode, convert and publish one sample (on the viewer's own thread)."""
+        if key == "sensor/camera" and not self.channels["/camera/image"].has_sinks():
+            self.stats.camera_skipped += 1  # nobody looks: no JPEG encoding
+            return
+        try:
+            msg = msgpack.unpackb(data, raw=False)
+        except Exception as exc:  # msgpack raises several unrelated types on garbage
+            self.stats.bad_payload += 1
+            self.stats.last_error = f"{key}: undecodable payload ({type(exc).__name__})"
+            return
+        try:
+            outs = self.converter.convert(key, msg)
+        except (self._fc.ConversionError, ValueError, TypeError) as exc:
+            self.stats.conversion_errors += 1
+            self.stats.last_error = str(exc)
+            return
+        self.stats.converted += 1
+        for out in outs:
+            self.publish(out)
+
+    def run(self, stop: threading.Event, quiet: bool = False) -> None:
+        next_stats = time.monotonic() + STATS_EVERY_S
+        while not stop.is_set():
+            item = self._next()
+            if item is None:
+                self._wake.wait(0.2)
+            else:
+                self.process(*item)
+            if not quiet and time.monotonic() >= next_stats:
+                next_stats += STATS_EVERY_S
+                print(f"mobman view: {self.stats.line()}", file=sys.stderr, flush=True)
+
+
+def make_channels(context) -> dict:
+    """One Foxglove channel per topic of the conversion, on ``context``."""
+    import foxglove
+    import foxglove.channels as fch
+
+    from shared import foxglove_convert as fc
+
+    channels: dict[str, Any] = {}
+    for topic, cls in fc.PROTOBUF_CHANNELS.items():
+        channels[topic] = getattr(fch, cls.__name__ + "Channel")(topic, context=context)
+    for topic, schema in fc.JSON_CHANNELS.items():
+        channels[topic] = foxglove.Channel(topic, schema=schema, context=context)
+    return channels
+
+
+def scenario_from(args: argparse.Namespace):
+    """The scenario to draw: --scenario, else $MOBMAN_SCENARIO (set by `mobman run`), else none."""
+    from shared.scenario import load_scenario
+
+    path = args.scenario or os.environ.get("MOBMAN_SCENARIO")
+    return load_scenario(Path(path)) if path else None
+
+
+def run_view(args: argparse.Namespace) -> int:
+    try:
+        settings = connection_settings(args)
+        scenario = scenario_from(args)
+    except (SettingsError, MobmanError) as exc:
+        print(f"mobman view: {exc}", file=sys.stderr)
+        return 2
+    import foxglove
+
+    context = foxglove.Context()
+    try:
+        server = foxglove.start_server(name=f"mobman {settings.robot}", host=args.host, port=args.port, context=context)
+    except Exception as exc:  # the SDK raises its own error types (port in use, bad host)
+        print(f"mobman view: cannot start the Foxglove server on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    if args.duration is not None:
+        timer = threading.Timer(args.duration, stop.set)
+        timer.daemon = True
+        timer.start()
+    viewer: Viewer | None = None
+    try:
+        with zenoh.open(settings.zenoh_config()) as session:
+            viewer = Viewer(session, settings.robot, scenario, context).start()
+            if not args.quiet:
+                print(f"mobman view: Foxglove WebSocket on ws://{args.host}:{server.port} for mobman/{settings.robot}/** "
+                      f"via {','.join(settings.connect) or settings.mode}"
+                      + (f"; world from {scenario.name}" if scenario else "; no scenario: no world scene"),
+                      file=sys.stderr, flush=True)
+            try:
+                viewer.run(stop, args.quiet)
+            finally:
+                viewer.stop()
+    except zenoh.ZError as exc:
+        print(f"mobman view: cannot open a zenoh session: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        server.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if viewer is not None:
+        print(f"mobman view: {viewer.stats.line()}", file=sys.stderr, flush=True)
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free port)")
+    parser.add_argument("--host", default=DEFAULT_HOST,
+                        help=f"address to bind (default {DEFAULT_HOST}; only loopback unless you say otherwise)")
+    parser.add_argument("--scenario", help="scenario whose world to draw (default $MOBMAN_SCENARIO, set by `mobman run`; else none)")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
+    parser.add_argument("--quiet", action="store_true", help="no start-up and statistics lines")
+    add_connection_arguments(parser)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("view", help="live Foxglove view of a run (Foxglove WebSocket server)")
+    add_arguments(p)
+    p.set_defaults(func=run_view)
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(prog="python -m shared.commands.view")
+    add_arguments(_parser)
+    raise SystemExit(run_view(_parser.parse_args()))
