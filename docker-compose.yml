@@ -127,3 +127,17 @@ services:
     healthcheck:
       <<: *alive-check
       test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "sim"]
+
+  # The live Foxglove view (mobman view), off by default:
+  #   docker-compose --profile viewer up     (docker-compose >= 1.28, or `docker compose`)
+  # then open ws://127.0.0.1:${MOBMAN_VIEWER_PORT:-8765} in Foxglove (layout: docs/foxglove-layout.json).
+  # It binds 0.0.0.0 inside its container; the host publishes it on 127.0.0.1 only.
+  viewer:
+    <<: *mobman
+    profiles: ["viewer"]
+    command: mobman view --host 0.0.0.0 --port 8765 --connect tcp/router:7447
+    ports:
+      - "127.0.0.1:${MOBMAN_VIEWER_PORT:-8765}:8765"
+    healthcheck:
+      <<: *alive-check
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "tcp", "127.0.0.1:8765"]

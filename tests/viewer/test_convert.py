@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+from pathlib import Path
 
 import cv2
 import jsonschema
@@ -192,3 +193,27 @@ def test_tap_writes_decodable_foxglove_channels_and_readers_skip_them(tmp_path):
             topics[channel.topic] = topics.get(channel.topic, 0) + 1
     assert topics["/scan"] == 1 and topics["/tf"] == 5 and topics["/weights/top"] == 1 and topics["/world"] >= 1
     assert {m.message_encoding for m in iter_messages(path, encodings=None)} == {"msgpack", "protobuf", "json"}
+
+
+def test_the_layout_in_docs_is_the_built_one_and_names_only_real_topics():
+    from shared.foxglove_layout import layout_json
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "foxglove-layout.json").read_text()
+    assert text == layout_json(), "regenerate: python -m shared.foxglove_layout > docs/foxglove-layout.json"
+    named: set[str] = set()
+
+    def walk(node) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k in ("topics", "annotations") and isinstance(v, dict):
+                    named.update(v)
+                elif k in ("imageTopic", "calibrationTopic", "topicPath", "value") and isinstance(v, str):
+                    named.add(v.split(".")[0])
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(json.loads(text))
+    assert named and named <= set(fc.TOPICS), named - set(fc.TOPICS)
+    assert {"/weights/top", "/camera/image", "/mission", "/world", "/robot", "/scan"} <= named
