@@ -168,8 +168,8 @@ def encode(out: Out) -> bytes:
 def timestamp(stamp: float) -> fm.Timestamp:
     """A Foxglove timestamp from a mobman stamp [s] (simulated time in lockstep, else wall time)."""
     stamp = max(0.0, float(stamp))
-    sec = int(math.floor(stamp))
-    return fm.Timestamp(sec=sec, nsec=min(int(round((stamp - sec) * 1e9)), 999_999_999))
+    sec = math.floor(stamp)
+    return fm.Timestamp(sec=sec, nsec=min(round((stamp - sec) * 1e9), 999_999_999))
 
 
 def _ts_json(stamp: float) -> dict:

@@ -56,7 +56,7 @@ class FoxgloveTap:
                 self._write(self.converter.world(publish_time_ns / 1e9), log_time_ns, publish_time_ns)
             self._write(self.converter.convert(suffix, msgpack.unpackb(data, raw=False)), log_time_ns, publish_time_ns)
             self.stats.converted += 1
-        except Exception as exc:  # bad payloads raise msgpack's or the converter's errors: count, never stop recording
+        except Exception as exc:  # noqa: BLE001 -- msgpack's, the converter's or the disk's errors: count, never stop recording
             self.stats.errors += 1
             if len(self.stats.last_errors) < 10:
                 self.stats.last_errors.append(f"{suffix}: {type(exc).__name__}: {exc}")

@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _start_viewer(args, robot: str, env: dict, log_dir: Path) -> subprocess.Popen:
     """``mobman view`` as a child (its log in logs/viewer.log); it only listens, so a failing viewer is reported, not fatal."""
-    log = open(log_dir / "viewer.log", "wb")
+    log = open(log_dir / "viewer.log", "wb")  # noqa: SIM115 -- handed to the child, closed below
     proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "view", "--connect", args.listen, "--robot", robot,
                              "--port", str(args.view_port)], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)

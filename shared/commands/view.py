@@ -93,7 +93,7 @@ class Viewer:
                 self._queue.append((key, data))
         self._wake.set()
 
-    def start(self) -> "Viewer":
+    def start(self) -> Viewer:
         for key in self._fc.INPUT_KEYS:
             self._subs.append(self.session.declare_subscriber(self.prefix + key, self._on_sample))
         for out in self.converter.world(0.0):
@@ -129,7 +129,7 @@ class Viewer:
             return
         try:
             msg = msgpack.unpackb(data, raw=False)
-        except Exception as exc:  # msgpack raises several unrelated types on garbage
+        except Exception as exc:  # noqa: BLE001 -- msgpack raises several unrelated types on garbage
             self.stats.bad_payload += 1
             self.stats.last_error = f"{key}: undecodable payload ({type(exc).__name__})"
             return
@@ -191,7 +191,7 @@ def run_view(args: argparse.Namespace) -> int:
     context = foxglove.Context()
     try:
         server = foxglove.start_server(name=f"mobman {settings.robot}", host=args.host, port=args.port, context=context)
-    except Exception as exc:  # the SDK raises its own error types (port in use, bad host)
+    except Exception as exc:  # noqa: BLE001 -- the SDK raises its own error types (port in use, bad host)
         print(f"mobman view: cannot start the Foxglove server on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()

@@ -21,6 +21,7 @@ by channel group.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import signal
 import subprocess
@@ -91,7 +92,7 @@ def main() -> int:
     logs = []
 
     def start(name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(tmp / f"{name}.log", "wb")
+        log = open(tmp / f"{name}.log", "wb")  # noqa: SIM115 -- closed at the end, after the child exits
         logs.append(log)
         return subprocess.Popen(argv, cwd=ROOT, env=e, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
@@ -129,7 +130,7 @@ def main() -> int:
                 cpu: list[float] = []
                 stop_cpu = threading.Event()
 
-                def sample_cpu(pid: int = viewer.pid) -> None:
+                def sample_cpu(pid: int = viewer.pid, cpu: list = cpu, stop_cpu: threading.Event = stop_cpu) -> None:
                     last, lt = cpu_seconds(pid), time.monotonic()
                     while not stop_cpu.wait(1.0):
                         now, nt = cpu_seconds(pid), time.monotonic()
@@ -162,7 +163,7 @@ def main() -> int:
     print("\n1. control-loop period (lockstep: wall time between consecutive clock ticks), per phase")
     for ph in phases:
         sel = [(t, k) for t, k in seen if ph["t0"] <= t <= ph["t1"]]
-        dts = [t2 - t1 for (t1, k1), (t2, k2) in zip(sel, sel[1:]) if k2 == k1 + 1]
+        dts = [t2 - t1 for (t1, k1), (t2, k2) in itertools.pairwise(sel) if k2 == k1 + 1]
         print(f"  {ph['name']:<6} {len(dts):5d} ticks  median {1e3 * pct(dts, 50):7.1f} ms  p99 {1e3 * pct(dts, 99):7.1f} ms  "
               f"({len(dts) / max(ph['t1'] - ph['t0'], 1e-9):.2f} ticks/s)")
     print("\n2. the viewer (ON phases)")

@@ -61,7 +61,7 @@ async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_c
                 break
             try:
                 frame = await asyncio.wait_for(ws.recv(), timeout=0.5)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 continue
             if isinstance(frame, str):
                 msg = json.loads(frame)

@@ -259,6 +259,6 @@ def test_replay_and_plot_read_only_the_msgpack_channels(run, tmp_path):
     import subprocess
 
     plot = subprocess.run([sys.executable, "-m", "shared.cli", "plot", str(run["mcap"]), "-o", str(tmp_path), "--robot", run["robot"]],
-                          cwd=ROOT, env=cli_env(), capture_output=True, text=True, timeout=300)
+                          cwd=ROOT, env=cli_env(), capture_output=True, text=True, timeout=300, check=False)
     assert plot.returncode == 0, plot.stderr
     assert (tmp_path / "weights.png").stat().st_size > 1000
