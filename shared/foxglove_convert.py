@@ -45,7 +45,7 @@ WALL_THICKNESS = 0.05  # m
 ELLIPSE_SIGMA = 2.0  # the covariance ellipse is drawn at 2 sigma (about 86 % in 2-D)
 
 # Topics and their built-in (protobuf) schemas.
-PROTOBUF_CHANNELS: dict[str, type] = {
+PROTOBUF_CHANNELS: dict[str, Any] = {  # topic -> a foxglove.messages class
     "/world": fm.SceneUpdate,
     "/world/objects": fm.SceneUpdate,
     "/tf": fm.FrameTransforms,
@@ -269,6 +269,12 @@ def _num(msg: dict, name: str, default: float | None = None) -> float | None:
     return float(v)
 
 
+def _numd(msg: dict, name: str, default: float) -> float:
+    """``msg[name]`` as a finite float, or ``default`` when it is absent or not a finite number."""
+    v = _num(msg, name)
+    return default if v is None else v
+
+
 def _need(msg: dict, name: str, key: str) -> Any:
     if name not in msg or msg[name] is None:
         raise ConversionError(f"{key}: {name} is missing")
@@ -412,7 +418,7 @@ def laser_scan(msg: dict) -> fm.LaserScan:
     inc = _num(msg, "angle_increment")
     if a0 is None or inc is None:
         raise ConversionError("sensor/scan: angle_min or angle_increment is missing")
-    return fm.LaserScan(timestamp=timestamp(_num(msg, "stamp", 0.0)), frame_id=LASER, pose=_pose(0.0, 0.0, 0.0),
+    return fm.LaserScan(timestamp=timestamp(_numd(msg, "stamp", 0.0)), frame_id=LASER, pose=_pose(0.0, 0.0, 0.0),
                         start_angle=a0, end_angle=a0 + inc * max(len(ranges) - 1, 0), ranges=ranges.tolist())
 
 
@@ -426,7 +432,7 @@ def camera_image(msg: dict, quality: int = JPEG_QUALITY) -> fm.CompressedImage:
     ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise ConversionError("sensor/camera: JPEG encoding failed")
-    return fm.CompressedImage(timestamp=timestamp(_num(msg, "stamp", 0.0)), frame_id=CAMERA, data=jpeg.tobytes(), format="jpeg")
+    return fm.CompressedImage(timestamp=timestamp(_numd(msg, "stamp", 0.0)), frame_id=CAMERA, data=jpeg.tobytes(), format="jpeg")
 
 
 def camera_calibration(msg: dict) -> fm.CameraCalibration:
@@ -434,17 +440,17 @@ def camera_calibration(msg: dict) -> fm.CameraCalibration:
     K = _array(msg, "K", "sensor/camera", 9)
     w, h = int(_need(msg, "width", "sensor/camera")), int(_need(msg, "height", "sensor/camera"))
     P = [K[0], K[1], K[2], 0.0, K[3], K[4], K[5], 0.0, K[6], K[7], K[8], 0.0]
-    return fm.CameraCalibration(timestamp=timestamp(_num(msg, "stamp", 0.0)), frame_id=CAMERA, width=w, height=h,
+    return fm.CameraCalibration(timestamp=timestamp(_numd(msg, "stamp", 0.0)), frame_id=CAMERA, width=w, height=h,
                                 distortion_model="plumb_bob", D=[0.0] * 5, K=K.tolist(),
                                 R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], P=[float(p) for p in P])
 
 
 def marker_annotations(msg: dict) -> fm.ImageAnnotations:
     """``perception/marker`` drawn on the image: the blob (a circle of its area), where the servo wants it, a label."""
-    ts = timestamp(_num(msg, "stamp", 0.0))
+    ts = timestamp(_numd(msg, "stamp", 0.0))
     circles, points, texts = [], [], []
     visible = bool(msg.get("visible", False))
-    u, v, area = _num(msg, "u", 0.0), _num(msg, "v", 0.0), _num(msg, "area", 0.0)
+    u, v, area = _numd(msg, "u", 0.0), _numd(msg, "v", 0.0), _numd(msg, "area", 0.0)
     if visible:
         diameter = 2.0 * math.sqrt(max(area, 0.0) / math.pi)
         green = _color((0.1, 1.0, 0.2, 1.0))
@@ -497,7 +503,7 @@ def covariance_ellipse(stamp: float, x: float, y: float, theta: float, cov: np.n
 
 def _xy_points(value) -> list[tuple[float, float]]:
     """A route as points: [[x, y], ...], [[x, y, theta], ...] or [{"x":…, "y":…}, ...]; bad entries skipped."""
-    out = []
+    out: list[tuple[float, float]] = []
     if not isinstance(value, (list, tuple)):
         return out
     for p in value:
@@ -510,7 +516,7 @@ def _xy_points(value) -> list[tuple[float, float]]:
 
 def route_scene(msg: dict) -> fm.SceneUpdate:
     """``plan/route`` (when a planner publishes one) as a line on the floor through its waypoints."""
-    ts = timestamp(_num(msg, "stamp", 0.0))
+    ts = timestamp(_numd(msg, "stamp", 0.0))
     pts: list[tuple[float, float]] = []
     for name in ("waypoints", "points", "route", "path"):
         pts = _xy_points(msg.get(name))
@@ -528,7 +534,7 @@ def route_scene(msg: dict) -> fm.SceneUpdate:
 
 def plan_targets(msg: dict) -> fm.SceneUpdate:
     """``coord/plan``: the platform target on the floor and the tool target (a sphere at its pose)."""
-    ts = timestamp(_num(msg, "stamp", 0.0))
+    ts = timestamp(_numd(msg, "stamp", 0.0))
     spheres, texts = [], []
     pt = msg.get("platform_target")
     pts = _xy_points([pt]) if pt is not None else []
@@ -550,7 +556,7 @@ def plan_targets(msg: dict) -> fm.SceneUpdate:
 
 
 def _header(msg: dict) -> dict:
-    stamp = _num(msg, "stamp", 0.0) or 0.0
+    stamp = _numd(msg, "stamp", 0.0)
     tick = msg.get("tick")
     return {"timestamp": _ts_json(stamp), "stamp": stamp, "tick": tick if isinstance(tick, int) else None}
 
@@ -632,7 +638,7 @@ class Converter:
         """
         if not isinstance(msg, dict):
             raise ConversionError(f"{key}: not a map")
-        stamp = _num(msg, "stamp", 0.0) or 0.0
+        stamp = _numd(msg, "stamp", 0.0)
         out = self._maybe_world(stamp)
         if key == "truth/state":
             x, y, th = (_num(msg, n) for n in ("x", "y", "theta"))

@@ -116,7 +116,13 @@ def main() -> int:
             bus.subscribe("clock", on_clock)
             deadline = time.monotonic() + 600
             while len(ticks) < 40 and time.monotonic() < deadline:
+                if run.poll() is not None:  # e.g. the controllers were not alive within mobman run's start-up limit
+                    print(f"bench_viewer: the run ended before its first ticks (exit {run.returncode}; {tmp / 'run.log'})")
+                    return 1
                 time.sleep(0.2)
+            if len(ticks) < 40:
+                print("bench_viewer: no ticks after 600 s")
+                return 1
             print(f"bench_viewer: run up ({len(ticks)} ticks); phases of {args.phase:.0f} s, {args.cycles} OFF/ON cycles; load "
                   f"{os.getloadavg()[0]:.1f}", flush=True)
             for cycle in range(args.cycles):
