@@ -225,20 +225,19 @@ def _transform(stamp: fm.Timestamp, parent: str, child: str, T: np.ndarray) -> f
 
 def _segment_cylinder(a: np.ndarray, b: np.ndarray, radius: float, rgba) -> fm.CylinderPrimitive:
     """A cylinder from point a to point b (its axis is the primitive's z)."""
-    d = b - a
-    length = float(np.linalg.norm(d))
-    z = d / length if length > 1e-9 else np.array([0.0, 0.0, 1.0])
-    # the rotation taking (0, 0, 1) to z: about (0,0,1) x z by the angle between them
-    axis = np.array([-z[1], z[0], 0.0])
-    s, c = float(np.linalg.norm(axis)), float(z[2])
+    ax, ay, az = (float(v) for v in a)
+    dx, dy, dz = float(b[0]) - ax, float(b[1]) - ay, float(b[2]) - az
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    zx, zy, zz = (dx / length, dy / length, dz / length) if length > 1e-9 else (0.0, 0.0, 1.0)
+    # the rotation taking (0, 0, 1) to z: about (0, 0, 1) x z = (-zy, zx, 0) by the angle between them
+    s = math.hypot(zx, zy)
     if s < 1e-9:
-        q = fm.Quaternion(w=1.0) if c > 0 else fm.Quaternion(x=1.0, w=0.0)
+        q = fm.Quaternion(w=1.0) if zz > 0 else fm.Quaternion(x=1.0, w=0.0)
     else:
-        half = math.atan2(s, c) / 2.0
-        axis = axis / s
-        q = fm.Quaternion(x=float(axis[0] * math.sin(half)), y=float(axis[1] * math.sin(half)), z=0.0, w=math.cos(half))
-    mid = (a + b) / 2.0
-    return fm.CylinderPrimitive(pose=_pose(mid[0], mid[1], mid[2], q),
+        half = math.atan2(s, zz) / 2.0
+        k = math.sin(half) / s
+        q = fm.Quaternion(x=-zy * k, y=zx * k, z=0.0, w=math.cos(half))
+    return fm.CylinderPrimitive(pose=_pose(ax + dx / 2.0, ay + dy / 2.0, az + dz / 2.0, q),
                                 size=fm.Vector3(x=2 * radius, y=2 * radius, z=length),
                                 bottom_scale=1.0, top_scale=1.0, color=_color(rgba))
 
@@ -362,19 +361,29 @@ def _T(x: float, y: float, z: float) -> np.ndarray:
     return T
 
 
+def dh_link(i: int, qi: float) -> np.ndarray:
+    """Frame i+1 in frame i (4, 4): the DH step Rz(q) Tz(d) Rx(alpha) of shared/kinematics.py (a = 0)."""
+    c, s = math.cos(qi), math.sin(qi)
+    ca, sa, d = float(kinematics._COS_ALPHA[i]), float(kinematics._SIN_ALPHA[i]), float(kinematics.DH_D[i])
+    return np.array([[c, -s * ca, s * sa, 0.0], [s, c * ca, -c * sa, 0.0], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
+
+
+_TOOL_IN_FLANGE = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, robot.TOOL_OFFSET], [0, 0, 0, 1.0]])
+
+
 def robot_transforms(stamp: float, base: tuple[float, float, float], q: np.ndarray) -> fm.FrameTransforms:
-    """world → base → laser, arm_base → lwr_link1 … lwr_link7 → tool → camera (each link relative to the last)."""
+    """world → base → laser, arm_base → lwr_link1 … lwr_link7 → tool → camera (each link relative to the last:
+    the DH step of its joint, so the chain composes to kinematics.joint_frames)."""
     ts = timestamp(stamp)
-    frames = kinematics.joint_frames(q)  # (9, 4, 4) in the arm base: 0 base, 1..7 links, 8 tool
     tfs = [
         _transform(ts, WORLD, BASE, robot.platform_to_world(*base)),
         _transform(ts, BASE, LASER, _T(*robot.LASER_MOUNT)),
         _transform(ts, BASE, ARM_BASE, robot.arm_base_in_platform()),
     ]
     parents = (ARM_BASE, *LINK_FRAMES)
-    for i, child in enumerate((*LINK_FRAMES, TOOL)):
-        rel = np.linalg.solve(frames[i], frames[i + 1])  # frame i+1 in frame i
-        tfs.append(_transform(ts, parents[i], child, rel))
+    for i, child in enumerate(LINK_FRAMES):
+        tfs.append(_transform(ts, parents[i], child, dh_link(i, float(q[i]))))
+    tfs.append(_transform(ts, LINK_FRAMES[-1], TOOL, _TOOL_IN_FLANGE))
     tfs.append(_transform(ts, TOOL, CAMERA, robot.camera_in_tool()))
     return fm.FrameTransforms(transforms=tfs)
 
