@@ -36,8 +36,8 @@ from tests.conftest import ROOT, Process, free_port, wait_port, wait_until
 from tests.monitoring.test_record_replay_integration import cli_env
 from tests.viewer.foxglove_ws import watch
 
-# The module's one run takes ~1 min on a quiet machine; at a load of 40-50 on 2 cores it has taken
-# more than the suite's 300 s default (the run's start-up alone can take minutes), hence 900 s.
+# The module's one run took 85 s (load 14) to 300 s (load 30) of wall time here, and more than the
+# suite's 300 s default at load 45 (the run's start-up alone can take minutes), hence 900 s.
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
 SIM_SECONDS = 4.0  # the run's max_time: long enough for every key, short for the test's wall time
