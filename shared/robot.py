@@ -115,3 +115,15 @@ MARKER_HEIGHT_FRACTION = 0.5  # band centre at this fraction of the object heigh
 # Pre-grasp pose of the visual servo: the tool point this far before the object's axis, on the
 # horizontal line through the marker centre; the coordinator then moves the tool this far forward.
 PREGRASP_STANDOFF = 0.10  # m
+
+# Link capsules for collision checks: (first frame, last frame, radius m) between joint-frame
+# origins of shared.kinematics.joint_frames (0 base, 2 shoulder, 4 elbow, 6 wrist, 7 flange, 8 tool).
+# Radii are those of the LWR 4 housings (about 0.14 m across at the shoulder), rounded up.
+LINK_CAPSULES = (
+    (0, 2, 0.075),  # base column to the shoulder
+    (2, 4, 0.070),  # upper arm
+    (4, 6, 0.065),  # forearm
+    (6, 7, 0.055),  # wrist
+    (7, 8, 0.045),  # PG70 gripper body and fingers up to the tool centre point
+)
+LINK_NAMES = ("base_column", "upper_arm", "forearm", "wrist", "gripper")

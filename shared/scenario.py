@@ -29,6 +29,9 @@ DEFAULT_SCENARIO = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
 # An obstacle without a height is a full-height thing (a pillar, a cupboard) the arm cannot reach over.
 DEFAULT_OBSTACLE_HEIGHT = 2.0  # m
 
+# A mover is a walking person this tall (the simulator's contacts, the viewer's cylinders).
+MOVER_HEIGHT = 1.8  # m
+
 # Walls are this high: the camera draws them so, the arm's obstacles reach this far up.
 WALL_HEIGHT = 2.5  # m
 

@@ -14,17 +14,9 @@ import numpy as np
 
 from shared import kinematics, robot
 
-# Link capsules for collision checks: (first frame, last frame, radius m) between joint-frame
-# origins of kinematics.joint_frames (0 base, 2 shoulder, 4 elbow, 6 wrist, 7 flange, 8 tool).
-# Radii are those of the LWR 4 housings (about 0.14 m across at the shoulder), rounded up.
-LINK_CAPSULES = (
-    (0, 2, 0.075),  # base column to the shoulder
-    (2, 4, 0.070),  # upper arm
-    (4, 6, 0.065),  # forearm
-    (6, 7, 0.055),  # wrist
-    (7, 8, 0.045),  # PG70 gripper body and fingers up to the tool centre point
-)
-LINK_NAMES = ("base_column", "upper_arm", "forearm", "wrist", "gripper")
+# The link capsules are a robot fact (shared/robot.py): the simulator checks them, the viewer draws them.
+LINK_CAPSULES = robot.LINK_CAPSULES
+LINK_NAMES = robot.LINK_NAMES
 GRIPPER_CAPSULE = len(LINK_CAPSULES) - 1
 
 # Mass of each capsule (kg) at its midpoint, for the arm's centre of mass (balance drift).

@@ -18,9 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from shared.scenario import Obstacle
+from shared.scenario import MOVER_HEIGHT, Obstacle
 
-MOVER_HEIGHT = 1.8  # m, a walking person
 CAPSULE_STEP = 0.03  # m, spacing of the sample points along a capsule axis
 
 
