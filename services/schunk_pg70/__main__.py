@@ -1,0 +1,3 @@
+from services.schunk_pg70.service import main
+
+raise SystemExit(main())
