@@ -1,0 +1,87 @@
+"""camera bridge service: frames from OpenCV's VideoCapture -> sensor/camera (the simulator's raw schema).
+
+Device settings: ``--source`` (device index, ``firewire:N``, GStreamer pipeline, image
+sequence pattern or video file), ``--size WxH``, ``--rate``, ``--exposure``,
+``--calibration`` (OpenCV YAML from ``mobman calibrate camera``); each also from
+``MOBMAN_<NAME>``. A realtime bridge on the runtime's Node: the capture loop runs in its
+own thread. ``health/camera.stalled`` is 1 while the camera delivers nothing new.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from shared.exceptions import MessageError, SettingsError
+from shared.runtime import Node, bridge_main
+from services.camera.bridge import CameraBridge, CameraSettings
+from services.camera.calibration import Calibration, default_calibration, load_calibration
+from services.camera.exceptions import CameraError
+
+NAME = "camera"
+log = logging.getLogger(f"mobman.{NAME}")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--source", default="0", help="device index, firewire:N, GStreamer pipeline, "
+                        "image sequence (dir/frame_%%06d.bmp) or video file (env MOBMAN_SOURCE)")
+    parser.add_argument("--size", default="320x240", help="WxH of the published image (env MOBMAN_SIZE)")
+    parser.add_argument("--rate", type=float, default=30.0, help="Hz, at most this many frames are published")
+    parser.add_argument("--exposure", type=float, default=None, help="manual exposure in the backend's units (default: auto)")
+    parser.add_argument("--calibration", default=None,
+                        help="OpenCV YAML calibration (mobman calibrate camera); default: the simulator's intrinsics")
+    parser.add_argument("--frame-timeout", type=float, default=0.5, help="s without a new frame: stalled")
+    parser.add_argument("--loop", action="store_true", help="play a video file or finished sequence again at its end")
+
+
+class Device:
+    def __init__(self, settings: CameraSettings, calibration: Calibration) -> None:
+        self.settings = settings
+        self.calibration = calibration
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise SettingsError(f"--size {text!r}: expected WxH, e.g. 640x480") from exc
+    return w, h
+
+
+def device_settings(args) -> Device:
+    width, height = parse_size(args.size)
+    try:
+        settings = CameraSettings(source=str(args.source), width=width, height=height, rate=args.rate,
+                                  exposure=args.exposure, frame_timeout=args.frame_timeout, loop=args.loop)
+        calibration = load_calibration(args.calibration) if args.calibration else default_calibration()
+        calibration.scaled(width, height)  # refuse a size the calibration cannot be scaled to, now
+    except (ValueError, CameraError) as exc:
+        raise SettingsError(str(exc)) from exc
+    return Device(settings, calibration)
+
+
+def run(settings, device: Device) -> None:
+    node: Node | None = None
+
+    def publish_frame(msg: dict) -> None:
+        t0 = time.monotonic()
+        try:
+            node.bus.publish("sensor/camera", msg)
+        except MessageError as exc:
+            node.health.count(f"camera_rejected_{exc.reason}")
+        node.health.record_step(time.monotonic() - t0)  # loop_rate_hz = published frame rate
+
+    bridge = CameraBridge(device.settings, device.calibration, publish_frame)
+    with Node(settings, health_extra=bridge.health, announce=False) as node:
+        node.announce()
+        thread = threading.Thread(target=bridge.run, args=(node.stopping,), name="camera-capture", daemon=True)
+        thread.start()
+        s = device.settings
+        log.info("camera %r at %dx%d, at most %.0f Hz", s.source, s.width, s.height, s.rate)
+        node.stopping.wait()
+        thread.join(timeout=3.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return bridge_main(NAME, add_arguments, device_settings, run, argv, __doc__)
