@@ -136,8 +136,12 @@ def find_corners(gray: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | Non
 
 
 def calibrate_chessboard(images: Iterable[tuple[str, np.ndarray]], pattern: tuple[int, int], square: float,
-                         min_views: int = 5) -> CalibrationResult:
-    """OpenCV's chessboard calibration (``cv2.calibrateCamera``) over named BGR or grey images."""
+                         min_views: int = 5, free_k3: bool = False) -> CalibrationResult:
+    """OpenCV's chessboard calibration (``cv2.calibrateCamera``) over named BGR or grey images.
+
+    k3 is held at zero unless ``free_k3``: with views that do not reach the image corners a free
+    k3 fits the views and bends the model wildly outside them (a wide-angle lens may need it).
+    """
     obj = board_points(pattern, square)
     object_points, image_points, used, rejected = [], [], [], []
     size: tuple[int, int] | None = None
@@ -159,9 +163,11 @@ def calibrate_chessboard(images: Iterable[tuple[str, np.ndarray]], pattern: tupl
     if len(used) < min_views:
         raise CalibrationError(f"the {pattern[0]}x{pattern[1]} board was found in {len(used)} images, "
                                f"{min_views} needed ({len(rejected)} without a board)")
-    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(object_points, image_points, size, None, None)
+    flags = 0 if free_k3 else cv2.CALIB_FIX_K3
+    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(object_points, image_points, size, None, None, flags=flags)
     errors = []
     for pts, img, r, t in zip(object_points, image_points, rvecs, tvecs):
         proj, _ = cv2.projectPoints(pts, r, t, K, dist)
-        errors.append(float(np.sqrt(np.mean(np.sum((proj - img) ** 2, axis=-1)))))
+        diff = proj.reshape(-1, 2) - np.asarray(img).reshape(-1, 2)  # OpenCV 4 gives (N, 1, 2), 5 (N, 2)
+        errors.append(float(np.sqrt(np.mean(np.sum(diff**2, axis=1)))))
     return CalibrationResult(Calibration(size[0], size[1], K, dist.ravel(), float(rms)), used, rejected, errors)
