@@ -91,6 +91,14 @@ def newest_in_sequence(pattern: str, back: int = 0) -> Path:
     return found[-1 - back][1]
 
 
+def sequence_index(path: Path) -> int:
+    """The number in a sequence file's name (the last run of digits)."""
+    digits = re.findall(r"\d+", path.name)
+    if not digits:
+        raise CameraError(f"{path.name} has no index")
+    return int(digits[-1])
+
+
 def quiet_opencv() -> None:
     """OpenCV logs a warning for every read of a sequence image not yet written: keep to errors."""
     try:
@@ -116,13 +124,16 @@ def open_capture(settings: CameraSettings) -> tuple[cv2.VideoCapture, dict]:
         # Open near the newest image, not at the first: a live sequence's backlog is stale. OpenCV
         # takes a file without a successor for a single image, so open at the one before the newest
         # and drop it (CameraBridge skips the first read of a sequence).
-        cap = cv2.VideoCapture(str(newest_in_sequence(src, back=1)), cv2.CAP_IMAGES)
+        first = newest_in_sequence(src, back=1)
+        cap = cv2.VideoCapture(str(first), cv2.CAP_IMAGES)
     else:
         cap = cv2.VideoCapture(src)
     if not cap.isOpened():
         cap.release()
         raise CameraError(f"cannot open camera source {src!r} ({kind})")
     accepted: dict = {"backend": cap.getBackendName()}
+    if kind == "sequence":
+        accepted["first_index"] = sequence_index(first)
     if kind in ("device", "firewire"):  # files and pipelines have their own size and rate
         accepted["width"] = bool(cap.set(cv2.CAP_PROP_FRAME_WIDTH, settings.width))
         accepted["height"] = bool(cap.set(cv2.CAP_PROP_FRAME_HEIGHT, settings.height))
@@ -179,6 +190,9 @@ class CameraBridge:
         self._last_digest: bytes | None = None
         self._last_new = 0.0
         self._next_publish = 0.0
+        # Index of the last image read from a sequence (None for other sources): in lockstep the
+        # emulator numbers its images by the simulator's tick, so the service stamps frames with it.
+        self.frame_index: int | None = None
 
     def health(self) -> dict:
         lat = np.array(self.latency) * 1e3 if self.latency else None
@@ -235,6 +249,8 @@ class CameraBridge:
     # --- loop ---
     def _open(self) -> None:
         self._cap, self.accepted = self._capture_factory()
+        first = self.accepted.get("first_index")
+        self.frame_index = None if first is None else first - 1
         self.counters["opens"] += 1
         self._last_new = time.monotonic()
         log.info("camera source %r open (%s)", self.settings.source, self.accepted)
@@ -264,6 +280,8 @@ class CameraBridge:
                         continue
                 ok, frame = self._cap.read()
                 now = time.monotonic()
+                if ok and self.frame_index is not None:
+                    self.frame_index += 1  # CAP_IMAGES reads the files in order, one index a read
                 if ok and skip_first:
                     skip_first = False  # the image before the newest, see open_capture
                 elif ok:

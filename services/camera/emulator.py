@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import queue
 import sys
 import threading
 import time
@@ -107,6 +108,28 @@ class TruthFollower:
         return self.render(self.scenario, objects, T_tool @ robot.camera_in_tool(), self.rng, model=self.model)
 
 
+class TickedTruthFollower(TruthFollower):
+    """Lockstep: one frame for every ``truth/state``, numbered by its tick (the bridge's ``--sequence-ticks``)."""
+
+    ticked = True
+
+    def __init__(self, bus, scenario_path: str | None, width: int = 320, height: int = 240, seed: int = 2):
+        self._queue: queue.Queue[dict] = queue.Queue()
+        super().__init__(bus, scenario_path, width, height, seed)
+
+    def _on_truth(self, _key, msg: dict) -> None:
+        self._queue.put(msg)  # every tick, in order: a queue, not the latest only
+
+    def next_ticked(self, timeout: float) -> tuple[int, np.ndarray] | None:
+        try:
+            truth = self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+        self.truth = truth
+        frame = self.next_frame()
+        return None if frame is None or truth.get("tick") is None else (int(truth["tick"]), frame)
+
+
 class CameraEmulator(ThreadedEmulator):
     thread_name = "camera-emulator"
 
@@ -165,9 +188,11 @@ class CameraEmulator(ThreadedEmulator):
             return cv2.cvtColor(like, cv2.COLOR_BGR2GRAY)  # one channel (BMP keeps it grey)
         return self._rng.integers(0, 256, like.shape, dtype=np.uint8)  # noise: no marker in it
 
-    def _frame_period(self) -> bool:
-        """Produce one frame period's output; True if a file was written."""
+    def _frame_period(self, ticked: tuple[int, np.ndarray] | None = None) -> bool:
+        """Produce one frame period's output (``ticked``: the frame of a tick); True if a file was written."""
         with self._lock:
+            if ticked is not None:
+                self.index = ticked[0]
             if self.stopped:
                 return False
             if self.drop:
@@ -179,7 +204,7 @@ class CameraEmulator(ThreadedEmulator):
         if freeze and self.frozen is not None:
             frame = self.frozen  # the very same bytes again
         else:
-            frame = self.source.next_frame()
+            frame = ticked[1] if ticked is not None else self.source.next_frame()
             if frame is None:
                 return False
             if garbage:
@@ -201,6 +226,12 @@ class CameraEmulator(ThreadedEmulator):
         return True
 
     def _run(self) -> None:
+        if getattr(self.source, "ticked", False):
+            while not self._stop.is_set():
+                ticked = self.source.next_ticked(timeout=0.1)
+                if ticked is not None:
+                    self._frame_period(ticked)
+            return
         period = 1.0 / self.fps
         next_t = time.monotonic()
         while not self._stop.is_set():

@@ -1,10 +1,12 @@
 """camera bridge service: frames from OpenCV's VideoCapture -> sensor/camera (the simulator's raw schema).
 
 Device settings: ``--source`` (device index, ``firewire:N``, GStreamer pipeline, image
-sequence pattern or video file), ``--size WxH``, ``--rate``, ``--exposure``,
+sequence pattern or video file), ``--size WxH``, ``--fps``, ``--exposure``,
 ``--calibration`` (OpenCV YAML from ``mobman calibrate camera``); each also from
 ``MOBMAN_<NAME>``. A realtime bridge on the runtime's Node: the capture loop runs in its
-own thread. ``health/camera.stalled`` is 1 while the camera delivers nothing new.
+own thread. ``health/camera.stalled`` is 1 while the camera delivers nothing new. With
+``--sequence-ticks`` (lockstep tests against the emulator) frames of an image sequence carry the
+image's index as their tick.
 """
 
 from __future__ import annotations
@@ -27,18 +29,21 @@ def add_arguments(parser) -> None:
     parser.add_argument("--source", default="0", help="device index, firewire:N, GStreamer pipeline, "
                         "image sequence (dir/frame_%%06d.bmp) or video file (env MOBMAN_SOURCE)")
     parser.add_argument("--size", default="320x240", help="WxH of the published image (env MOBMAN_SIZE)")
-    parser.add_argument("--rate", type=float, default=30.0, help="Hz, at most this many frames are published")
+    parser.add_argument("--fps", type=float, default=30.0, help="frames per second: at most this many are published (env MOBMAN_FPS)")
     parser.add_argument("--exposure", type=float, default=None, help="manual exposure in the backend's units (default: auto)")
     parser.add_argument("--calibration", default=None,
                         help="OpenCV YAML calibration (mobman calibrate camera); default: the simulator's intrinsics")
     parser.add_argument("--frame-timeout", type=float, default=0.5, help="s without a new frame: stalled")
+    parser.add_argument("--sequence-ticks", action="store_true",
+                        help="stamp each image of a sequence with its index as the tick (lockstep tests with the emulator)")
     parser.add_argument("--loop", action="store_true", help="play a video file or finished sequence again at its end")
 
 
 class Device:
-    def __init__(self, settings: CameraSettings, calibration: Calibration) -> None:
+    def __init__(self, settings: CameraSettings, calibration: Calibration, sequence_ticks: bool = False) -> None:
         self.settings = settings
         self.calibration = calibration
+        self.sequence_ticks = sequence_ticks
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -52,28 +57,38 @@ def parse_size(text: str) -> tuple[int, int]:
 def device_settings(args) -> Device:
     width, height = parse_size(args.size)
     try:
-        settings = CameraSettings(source=str(args.source), width=width, height=height, rate=args.rate,
+        settings = CameraSettings(source=str(args.source), width=width, height=height, rate=args.fps,
                                   exposure=args.exposure, frame_timeout=args.frame_timeout, loop=args.loop)
         calibration = load_calibration(args.calibration) if args.calibration else default_calibration()
         calibration.scaled(width, height)  # refuse a size the calibration cannot be scaled to, now
     except (ValueError, CameraError) as exc:
         raise SettingsError(str(exc)) from exc
-    return Device(settings, calibration)
+    if args.sequence_ticks and settings.loop:
+        raise SettingsError("--sequence-ticks and --loop: a looped sequence repeats its ticks")
+    return Device(settings, calibration, args.sequence_ticks)
 
 
 def run(settings, device: Device) -> None:
     node: Node | None = None
+    clock: dict = {}
+    # --sequence-ticks (lockstep tests against the emulator only): the emulator names each image of
+    # its sequence by the simulator's tick, so a frame is stamped with the tick it shows.
+    lockstep = device.sequence_ticks
 
     def publish_frame(msg: dict) -> None:
         t0 = time.monotonic()
+        tick = bridge.frame_index if lockstep else None
+        stamp = tick * clock["dt"] if (tick is not None and "dt" in clock) else None
         try:
-            node.bus.publish("sensor/camera", msg)
+            node.bus.publish("sensor/camera", msg, stamp=stamp, tick=tick)
         except MessageError as exc:
             node.health.count(f"camera_rejected_{exc.reason}")
         node.health.record_step(time.monotonic() - t0)  # loop_rate_hz = published frame rate
 
     bridge = CameraBridge(device.settings, device.calibration, publish_frame)
     with Node(settings, health_extra=bridge.health, announce=False) as node:
+        if lockstep:
+            node.bus.subscribe("clock", lambda _k, m: clock.update(dt=m["dt"]))
         node.announce()
         thread = threading.Thread(target=bridge.run, args=(node.stopping,), name="camera-capture", daemon=True)
         thread.start()
