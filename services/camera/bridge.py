@@ -246,6 +246,18 @@ class CameraBridge:
             log.warning("no new frame for %.2f s: camera stalled", self.settings.frame_timeout)
         return self.stalled and now - self._last_new > self.settings.frame_timeout
 
+    def _should_reopen(self, kind: str) -> bool:
+        """Silent for two time-outs: reopen a device (it may have gone away and come back); a sequence
+        only when there are images it has not read (it fell off the sequence, or is stuck on an
+        unreadable file) or the sequence restarted: a writer that is merely slow is waited for."""
+        if kind != "sequence" or self.frame_index is None:
+            return True
+        try:
+            newest = sequence_index(newest_in_sequence(self.settings.source))
+        except CameraError:
+            return False  # nothing there at all: keep waiting at the next index
+        return newest != self.frame_index
+
     # --- loop ---
     def _open(self) -> None:
         self._cap, self.accepted = self._capture_factory()
@@ -294,8 +306,8 @@ class CameraBridge:
                         self.counters["end_of_file"] += 1
                         self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                     stop.wait(EMPTY_READ_WAIT)
-                if self.check_stall(time.monotonic()) and time.monotonic() - self._last_new > 2 * self.settings.frame_timeout:
-                    # Silent for two time-outs: reopen (a device that went away, a restarted sequence).
+                if (self.check_stall(time.monotonic()) and time.monotonic() - self._last_new > 2 * self.settings.frame_timeout
+                        and self._should_reopen(kind)):
                     self._close()
         finally:
             self._close()

@@ -214,16 +214,21 @@ class CameraEmulator(ThreadedEmulator):
                 frame[0, :8, 0] = np.frombuffer(int(self.index).to_bytes(8, "little"), dtype=np.uint8)
             if freeze:
                 self.frozen = frame
-        tmp = self.directory / f".tmp_{self.index}.bmp"
+        index = self.index  # only this thread moves it
+        tmp = self.directory / f".tmp_{index}.bmp"
         cv2.imwrite(str(tmp), frame)
-        final = self.directory / (PATTERN % self.index)
-        os.replace(tmp, final)
+        os.replace(tmp, self.directory / (PATTERN % index))
         with self._lock:
-            self.written_at[self.index] = time.time()
-            old = self.directory / (PATTERN % (self.index - KEEP))
-            self.index += 1
+            self.written_at[index] = time.time()
+            old = self.directory / (PATTERN % (index - KEEP))
+            self.index = index + 1
         old.unlink(missing_ok=True)
         return True
+
+    def prime(self, n: int = 2) -> None:
+        """Write ``n`` frames now, before start(): a reader can open the sequence at once."""
+        for _ in range(n):
+            self._frame_period()
 
     def _run(self) -> None:
         if getattr(self.source, "ticked", False):

@@ -32,7 +32,7 @@ COUNTER_NAMES = (
     "errors_reported", "acks_sent", "references_sent", "blocked_events", "pos_reached_events", "bus_errors",
     "callback_errors", "foreign_frames",
 )
-SEND_TIMEOUT = 0.05  # s; a hung adapter must not freeze the loop
+SEND_TIMEOUT = 0.2  # s; a hung adapter must not freeze the loop (a loaded machine needs more than 50 ms)
 
 
 @dataclass(frozen=True)
