@@ -72,16 +72,16 @@ def open_can_bus(settings: Pg70Settings) -> can.BusABC:
                    can_filters=own, **extra)
 
 
-def gripper_message(state: p.State, closing: bool, holding_name: str | None, settings: Pg70Settings) -> dict:
+def gripper_message(state: p.State, grip_ended: bool, holding_name: str | None, settings: Pg70Settings) -> dict:
     """sensor/gripper of a state answer: opening (m) and the held object's name, as the simulator."""
     opening = float(np.clip(state.position_mm / 1000.0, 0.0, robot.GRIPPER_MAX_OPENING))
-    holding = is_holding(state, closing, settings)
+    holding = is_holding(state, grip_ended, settings)
     return {"opening": opening, "holding": (holding_name or "object") if holding else None}
 
 
-def is_holding(state: p.State, closing: bool, settings: Pg70Settings) -> bool:
-    """Blocked on something: closing, stopped short of closed, no error."""
-    return closing and not state.moving and not state.error and state.position_mm > settings.empty_close_mm
+def is_holding(state: p.State, grip_ended: bool, settings: Pg70Settings) -> bool:
+    """Blocked on something: a grip that has ended (``grip_ended``), stopped short of closed, no error."""
+    return grip_ended and not state.moving and not state.error and state.position_mm > settings.empty_close_mm
 
 
 class Pg70Bridge:
@@ -100,6 +100,10 @@ class Pg70Bridge:
         self._defrag = {p.reply_id(settings.module): p.Defragmenter(), p.error_id(settings.module): p.Defragmenter()}
         self._want_close: bool | None = None  # latest cmd/gripper (None: none yet, the fingers stay)
         self._doing: bool | None = None  # the motion last accepted: True close, False open
+        # The grip has ended: CMD_MOVE_BLOCKED came, or a state showed the fingers moving since the
+        # MOVE_GRIP. Until then a standing state is the one before the motion began, not a grasp.
+        self._grip_ended = False
+        self._grip_moved = False
         self._pending: dict[int, float] = {}  # command -> send time, awaiting OK / CMD_ERROR
         self._state_asked: float | None = None
         self._last_rx = 0.0
@@ -118,7 +122,7 @@ class Pg70Bridge:
         return {
             **self.counters, "device_lost": int(self.device_lost),
             "referenced": int(bool(s and s.referenced)), "moving": int(bool(s and s.moving)),
-            "holding": int(bool(s and is_holding(s, self._doing is True, self.settings))),
+            "holding": int(bool(s and is_holding(s, self._doing is True and self._grip_ended, self.settings))),
             "error_code": self.last_error_code, "position_mm": float(s.position_mm) if s else -1.0,
             "state_rtt_p50_ms": float(np.median(rtt)) if rtt is not None else -1.0,
             "state_rtt_p99_ms": float(np.percentile(rtt, 99)) if rtt is not None else -1.0,
@@ -170,7 +174,11 @@ class Pg70Bridge:
             self.last_error_code = reply.error_code
             if reply.referenced:
                 self._referencing = False
-            self._deliver(gripper_message(reply, self._doing is True, self.holding_name, self.settings))
+            if self._doing is True and reply.moving:
+                self._grip_moved = True
+            elif self._doing is True and self._grip_moved:
+                self._grip_ended = True
+            self._deliver(gripper_message(reply, self._doing is True and self._grip_ended, self.holding_name, self.settings))
         elif isinstance(reply, p.Ok):
             sent = self._pending.pop(reply.cmd, None)
             self.counters["command_oks"] += 1
@@ -184,6 +192,8 @@ class Pg70Bridge:
             log.warning("PG70 error 0x%02X (%s)", reply.code, p.ERROR_NAMES.get(reply.code, "unknown code"))
         elif isinstance(reply, p.MotionEnd):
             self.counters["blocked_events" if reply.blocked else "pos_reached_events"] += 1
+            if self._doing is True and p.Cmd.MOVE_GRIP not in self._pending:
+                self._grip_ended = True
 
     def _deliver(self, msg: dict) -> None:
         try:
@@ -215,6 +225,7 @@ class Pg70Bridge:
         want = self._want_close
         if want is None or want == self._doing:
             return
+        self._grip_ended = self._grip_moved = False
         if want:
             self._request(p.Cmd.MOVE_GRIP, p.move_grip(self.settings.grip_current), now)
         else:

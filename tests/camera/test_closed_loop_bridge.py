@@ -46,6 +46,10 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
     emulator = CameraEmulator(tmp_path / "frames", TickedTruthFollower(bus, str(scenario)))
     args = chain_args(scenario)
     args["sim"] = [*args["sim"], "--camera-every", "0", "--wait-for", "perception,arm_control,camera"]
+    # The frame of tick k comes after the clock of tick k (render, file, bridge): perception waits for it
+    # up to 10 s instead of 3 s, or on a loaded machine it gives the camera up and steps without frames.
+    perception = args["services.perception"]
+    perception[perception.index("--lockstep-timeout") + 1] = "10.0"
     with emulator:
         procs = {"camera": launch("services.camera", "--time-mode", "lockstep", "--source", emulator.pattern,
                                   "--sequence-ticks")}
