@@ -1,4 +1,4 @@
-# mobman on the real robot: the three hardware bridges replace the simulator.
+# mobman on the real robot: the five hardware bridges replace the simulator.
 #
 #   docker-compose -f docker-compose.yml -f deploy/docker-compose.hardware.yml up
 #
@@ -11,8 +11,16 @@
 #   MOBMAN_FRI_BIND [127.0.0.1:49938] set to the address of the NIC the KRC sends to,
 #     e.g. 192.168.0.10:49938 (the KRC's FRI config names it)
 #   MOBMAN_FRI_RT_PRIORITY [20] SCHED_FIFO priority of the FRI thread (0: off)
+#   MOBMAN_CAMERA_SOURCE [0] VideoCapture source: device index, firewire:N, GStreamer pipeline, file
+#   MOBMAN_CAMERA_DEVICE [/dev/video0] device node mapped into the container
+#   MOBMAN_CAMERA_SIZE [320x240]  MOBMAN_CAMERA_FPS [30]
+#   MOBMAN_CAMERA_CALIBRATION [] calibration file (mobman calibrate camera) under deploy/, e.g.
+#     /app/deploy/camera.yaml; empty: the simulator's intrinsics
+#   MOBMAN_PG70_MODULE [12] SMP module id of the gripper; it shares the RMP's CAN bus
+#     (socketcan: both bridges open can0; an slcan adapter cannot be shared by two processes)
+#   MOBMAN_PG70_GRIP_CURRENT [2.0] A, current limit of the grasp
 #
-# segway_rmp and kuka_fri use the host network: socketcan interfaces live in the
+# segway_rmp, schunk_pg70 and kuka_fri use the host network: socketcan interfaces live in the
 # host's network namespace, and FRI must answer within its 1 ms cycle without
 # Docker's NAT in the path. They reach the router on its published loopback port.
 version: "2.4"
@@ -91,3 +99,35 @@ services:
     healthcheck:
       <<: *alive-check
       test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "kuka_fri"]
+
+  camera:
+    <<: *bridge
+    command: python -m services.camera
+    environment:
+      <<: *bridge-env
+      ZENOH_CONNECT: tcp/router:7447
+      MOBMAN_SOURCE: ${MOBMAN_CAMERA_SOURCE:-0}
+      MOBMAN_SIZE: ${MOBMAN_CAMERA_SIZE:-320x240}
+      MOBMAN_FPS: ${MOBMAN_CAMERA_FPS:-30}
+      MOBMAN_CALIBRATION: ${MOBMAN_CAMERA_CALIBRATION:-}
+    devices:
+      - ${MOBMAN_CAMERA_DEVICE:-/dev/video0}:${MOBMAN_CAMERA_DEVICE:-/dev/video0}
+    healthcheck:
+      <<: *alive-check
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "camera"]
+
+  schunk_pg70:
+    <<: *bridge
+    command: python -m services.schunk_pg70
+    network_mode: host
+    environment:
+      <<: *bridge-env
+      ZENOH_CONNECT: tcp/127.0.0.1:${MOBMAN_ROUTER_PORT:-7447}
+      MOBMAN_INTERFACE: ${MOBMAN_CAN_INTERFACE:-socketcan}
+      MOBMAN_CHANNEL: ${MOBMAN_CAN_CHANNEL:-can0}
+      MOBMAN_BITRATE: ${MOBMAN_CAN_BITRATE:-500000}
+      MOBMAN_MODULE: ${MOBMAN_PG70_MODULE:-12}
+      MOBMAN_GRIP_CURRENT: ${MOBMAN_PG70_GRIP_CURRENT:-2.0}
+    healthcheck:
+      <<: *alive-check
+      test: ["CMD", "python", "/app/deploy/healthcheck.py", "alive", "schunk_pg70"]

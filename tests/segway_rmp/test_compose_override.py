@@ -13,12 +13,12 @@ RUNTIME_ENV = {"MOBMAN_ROBOT", "MOBMAN_TIME_MODE"}  # read by the runtime, not b
 
 
 def service_block(name: str) -> str:
-    m = re.search(rf"^  {name}:\n(.*?)(?=^  [a-z_]+:\n|\Z)", OVERRIDE, re.M | re.S)
+    m = re.search(rf"^  {name}:\n(.*?)(?=^  [a-z0-9_]+:\n|\Z)", OVERRIDE, re.M | re.S)
     assert m, f"service {name} missing from the override"
     return m.group(1)
 
 
-@pytest.mark.parametrize("name", ["segway_rmp", "sick_lms", "kuka_fri"])
+@pytest.mark.parametrize("name", ["segway_rmp", "sick_lms", "kuka_fri", "camera", "schunk_pg70"])
 def test_bridge_service_runs_its_module_with_known_settings(name):
     block = service_block(name)
     assert f"command: python -m services.{name}\n" in block
