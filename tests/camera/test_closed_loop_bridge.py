@@ -24,14 +24,20 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 class CameraPacedDriver(Driver):
-    """Answers a tick only after perception has published the marker of that tick (or 10 s passed)."""
+    """Answers a tick only once the bridge has published that tick's frame and perception its marker
+    (or 10 s passed), so the simulator never runs ahead of the camera hop."""
+
+    def __init__(self, bus, start_tool):
+        super().__init__(bus, start_tool)
+        self.frame_ticks: set[int] = set()
+        bus.subscribe("sensor/camera", lambda _k, m: self.frame_ticks.add(m["tick"]))
 
     def _truth(self, tick: int, timeout: float = 5.0) -> dict | None:
         truth = super()._truth(tick, timeout)
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline:
             with self.lock:
-                if tick in self.markers:
+                if tick in self.markers and tick in self.frame_ticks:
                     break
             time.sleep(0.001)
         return truth
