@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -34,7 +33,7 @@ def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"[:90]
 
 
-def check_rmp(interface: str, channel: str, bitrate: int, timeout: float = 1.0, slcan_open_wait: float = 2.0) -> CheckResult:
+def check_rmp(interface: str, channel: str, bitrate: int, timeout: float = 2.0, slcan_open_wait: float = 2.0) -> CheckResult:
     """Listen for one complete 0x400-0x407 status burst of the RMP (nothing is sent)."""
     from services.segway_rmp import protocol as p
     from services.segway_rmp.bridge import RmpSettings, open_can_bus
@@ -63,9 +62,9 @@ def check_rmp(interface: str, channel: str, bitrate: int, timeout: float = 1.0, 
             except MalformedFrame:
                 malformed += 1
                 continue
-            if result.cycle is not None and len(starts) >= 2:
-                period = (starts[-1] - starts[-2]) * 1e3
-                return CheckResult("Segway RMP200", where, True, f"mode {result.cycle.operational_mode}, burst every {period:.1f} ms",
+            if result.cycle is not None and starts:
+                period = f", burst every {(starts[-1] - starts[-2]) * 1e3:.1f} ms" if len(starts) >= 2 else ""
+                return CheckResult("Segway RMP200", where, True, f"mode {result.cycle.operational_mode}{period}",
                                    (starts[0] - t0) * 1e3, f"{malformed} malformed frames" if malformed else "-")
     finally:
         bus.shutdown()
@@ -105,6 +104,7 @@ def check_lms(port: str, baud: int, timeout: float = 1.0) -> CheckResult:
 def check_fri(bind: str, timeout: float = 1.0) -> CheckResult:
     """Wait for one FRI measurement datagram from the KRC (not answered: one missed cycle in MON)."""
     from services.kuka_fri import protocol as p
+    from services.kuka_fri.exceptions import BadDatagram
 
     where = f"UDP {bind}"
     try:
@@ -119,11 +119,11 @@ def check_fri(bind: str, timeout: float = 1.0) -> CheckResult:
         while time.monotonic() - t0 < timeout:
             try:
                 buf, _ = sock.recvfrom(2048)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             try:
                 m = p.decode_measurement(buf)
-            except Exception:  # any undecodable datagram: counted
+            except BadDatagram:
                 errors += 1
                 continue
             arrivals.append(time.monotonic())
@@ -141,7 +141,13 @@ def check_fri(bind: str, timeout: float = 1.0) -> CheckResult:
 
 def check_camera(source: str, size: tuple[int, int], timeout: float = 2.0) -> CheckResult:
     """Open the camera and read one frame."""
-    from services.camera.bridge import CameraSettings, check_frame, open_capture, quiet_opencv, source_kind
+    from services.camera.bridge import (
+        CameraSettings,
+        check_frame,
+        open_capture,
+        quiet_opencv,
+        source_kind,
+    )
     from services.camera.exceptions import CameraError
 
     quiet_opencv()
@@ -232,7 +238,7 @@ class Emulators:
         self._tmp = tempfile.TemporaryDirectory(prefix="mobman-camera-")
         self._started: list = []
 
-    def __enter__(self) -> "Emulators":
+    def __enter__(self) -> Emulators:
         from services.camera.emulator import CameraEmulator, MovingMarker
         from services.kuka_fri.emulator import KrcEmulator
         from services.schunk_pg70.emulator import Pg70Emulator

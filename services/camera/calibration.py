@@ -18,8 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shared import robot
 from services.camera.exceptions import CalibrationError
+from shared import robot
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class Calibration:
     dist: np.ndarray  # (5,)
     rms: float = 0.0  # px, reprojection error of the calibration (0: not measured)
 
-    def scaled(self, width: int, height: int) -> "Calibration":
+    def scaled(self, width: int, height: int) -> Calibration:
         """The same camera at another image size (a resize, not a crop)."""
         if (width, height) == (self.width, self.height):
             return self

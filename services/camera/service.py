@@ -15,11 +15,15 @@ import logging
 import threading
 import time
 
+from services.camera.bridge import CameraBridge, CameraSettings
+from services.camera.calibration import (
+    Calibration,
+    default_calibration,
+    load_calibration,
+)
+from services.camera.exceptions import CameraError
 from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, bridge_main
-from services.camera.bridge import CameraBridge, CameraSettings
-from services.camera.calibration import Calibration, default_calibration, load_calibration
-from services.camera.exceptions import CameraError
 
 NAME = "camera"
 log = logging.getLogger(f"mobman.{NAME}")

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from shared import robot
 from services.schunk_pg70 import protocol as p
 from services.schunk_pg70.exceptions import MalformedFrame
+from shared import robot
 
 log = logging.getLogger("mobman.schunk_pg70")
 

@@ -24,6 +24,7 @@ Framing on CAN (11-bit identifiers, module id M, 1..255):
 
 from __future__ import annotations
 
+import math
 import struct
 from enum import IntEnum, IntFlag
 from typing import NamedTuple
@@ -287,6 +288,6 @@ def decode_request(msg: Message) -> tuple[int, float | None]:
 
 
 def _finite(value: float) -> float:
-    if value != value or value in (float("inf"), float("-inf")):
+    if not math.isfinite(value):
         raise MalformedFrame(f"non-finite float {value}")
     return float(value)

@@ -16,10 +16,10 @@ from __future__ import annotations
 import logging
 import threading
 
+from services.schunk_pg70.bridge import Pg70Bridge, Pg70Settings
 from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, bridge_main
 from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
-from services.schunk_pg70.bridge import Pg70Bridge, Pg70Settings
 
 NAME = "schunk_pg70"
 log = logging.getLogger(f"mobman.{NAME}")

@@ -27,8 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from shared import messages  # noqa: E402
-from tests.bench.bench_bridges import Stack, wait_for  # noqa: E402
+from tests.bench.bench_bridges import Stack, wait_for
 
 
 def pct(values, q) -> float:
@@ -36,7 +35,11 @@ def pct(values, q) -> float:
 
 
 def bench_camera(width: int, height: int, seconds: float) -> None:
-    from services.camera.emulator import CameraEmulator, MovingMarker, read_stamped_index
+    from services.camera.emulator import (
+        CameraEmulator,
+        MovingMarker,
+        read_stamped_index,
+    )
 
     source = MovingMarker(width, height, frames=10)
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,7 +90,7 @@ def bench_gripper(cycles: int = 40) -> None:
         for i in range(cycles):
             close = i % 2 == 0
             bridge.set_command(close)
-            wait_for(lambda: (states[-1]["holding"] is not None) if close else (states[-1]["opening"] > 0.0675
+            wait_for(lambda close=close: (states[-1]["holding"] is not None) if close else (states[-1]["opening"] > 0.0675
                                                                               and not bridge.state.moving), 10, "motion")
         stop.set()
         thread.join(5)

@@ -11,8 +11,8 @@ PX_PER_M = 4000.0  # texture resolution of the board
 def board_texture(pattern: tuple[int, int], square: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
     """The board image and A (3x3): board plane (m, origin at the first inner corner) -> texture px."""
     cols, rows = pattern
-    sq = int(round(square * PX_PER_M))
-    m = int(round(margin * PX_PER_M))
+    sq = round(square * PX_PER_M)
+    m = round(margin * PX_PER_M)
     tex = np.full(((rows + 1) * sq + 2 * m, (cols + 1) * sq + 2 * m), 255, np.uint8)
     for j in range(rows + 1):
         for i in range(cols + 1):

@@ -5,7 +5,13 @@ import threading
 import numpy as np
 import pytest
 
-from services.camera.bridge import CameraBridge, CameraSettings, check_frame, newest_in_sequence, source_kind
+from services.camera.bridge import (
+    CameraBridge,
+    CameraSettings,
+    check_frame,
+    newest_in_sequence,
+    source_kind,
+)
 from services.camera.calibration import default_calibration
 from services.camera.emulator import CameraEmulator, MovingMarker, read_stamped_index
 from services.camera.exceptions import BadFrame, CameraError

@@ -7,7 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
-from services.camera.calibration import Calibration, Undistorter, load_calibration, save_calibration
+from services.camera.calibration import (
+    Calibration,
+    Undistorter,
+    load_calibration,
+    save_calibration,
+)
 from services.camera.exceptions import CalibrationError
 from shared.cli import main as mobman
 from tests.camera.chessboard import render_views
@@ -33,7 +38,7 @@ def calibrated(board_folder, tmp_path_factory):
     """What ``mobman calibrate camera`` printed and wrote (one run for the module: it takes seconds)."""
     out = tmp_path_factory.mktemp("cal") / "camera.yaml"
     proc = subprocess.run([sys.executable, "-m", "shared.cli", "calibrate", "camera", "--images", str(board_folder),
-                           "--board", "9x6", "--square", "0.025", "--out", str(out)], capture_output=True, text=True)
+                           "--board", "9x6", "--square", "0.025", "--out", str(out)], capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     return load_calibration(out), proc.stdout
 

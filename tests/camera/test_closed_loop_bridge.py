@@ -18,9 +18,16 @@ import pytest
 
 from services.camera.emulator import CameraEmulator, TickedTruthFollower
 from tests.conftest import wait_until
-from tests.perception.closed_loop import DEPTH_TOL, LATERAL_TOL, Driver, chain_args, make_scenario
+from tests.perception.closed_loop import (
+    DEPTH_TOL,
+    LATERAL_TOL,
+    Driver,
+    chain_args,
+    make_scenario,
+)
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+# Every tick waits for a render, a file and two processes: minutes on a loaded 2-core machine.
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
 
 class CameraPacedDriver(Driver):
@@ -62,7 +69,7 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
         procs.update({module: launch(module, *a) for module, a in args.items()})
         wait_until(lambda: all(alive.get(n) for n in ("sim", "camera", "perception", "arm_control")), 150,
                    what="sim, camera, perception and arm_control alive")  # imports are slow on a loaded machine
-        result = driver.run(max_sim_s=12.0, hold_s=1.0, wall_timeout_s=400.0)
+        result = driver.run(max_sim_s=10.0, hold_s=1.0, wall_timeout_s=700.0)
         for module, proc in procs.items():
             assert proc.proc.poll() is None, f"{module} died:\n{proc.output()[-2000:]}"
         first = result.history[0]

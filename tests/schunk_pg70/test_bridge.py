@@ -17,7 +17,7 @@ class Running:
         channel = f"pg70-{uuid.uuid4().hex[:8]}"
         self.states: list[dict] = []
         self.emu = Pg70Emulator(VirtualTransport(channel), module=12, object_width_mm=object_width)
-        defaults = dict(interface="virtual", channel=channel, module=12, poll_rate=50.0)
+        defaults = {"interface": "virtual", "channel": channel, "module": 12, "poll_rate": 50.0}
         self.bridge = Pg70Bridge(Pg70Settings(**{**defaults, **settings}), self.states.append)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.bridge.run, args=(self.stop,), daemon=True)
@@ -123,6 +123,6 @@ def test_malformed_frames_are_counted_and_survived():
 
 
 def test_bad_settings_are_refused():
-    for bad in (dict(grip_current=9.0), dict(module=0), dict(poll_rate=0.1), dict(open_mm=80.0)):
+    for bad in ({"grip_current": 9.0}, {"module": 0}, {"poll_rate": 0.1}, {"open_mm": 80.0}):
         with pytest.raises(ValueError):
             Pg70Settings(**bad)

@@ -3,7 +3,8 @@
 import struct
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from services.schunk_pg70 import protocol as p
 from services.schunk_pg70.exceptions import MalformedFrame
