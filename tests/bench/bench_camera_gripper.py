@@ -27,7 +27,23 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from tests.bench.bench_bridges import Stack, wait_for
+from tests.bench.bench_bridges import Stack, wait_for  # noqa: E402
+from tests.conftest import free_port, wait_port  # noqa: E402
+
+
+class SlowStack(Stack):
+    """bench_bridges' Stack, waiting up to 120 s for the router (a loaded machine starts it slowly)."""
+
+    def __init__(self) -> None:
+        import os
+        import subprocess
+
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.robot = f"bench{os.getpid()}"
+        self.procs = [subprocess.Popen([sys.executable, "-m", "shared.commands.router", "--listen", self.endpoint],
+                                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+        wait_port(self.port, 120.0)
 
 
 def pct(values, q) -> float:
@@ -45,7 +61,7 @@ def bench_camera(width: int, height: int, seconds: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         emu = CameraEmulator(Path(tmp), source, fps=30.0, stamp_index=True)
         emu.prime()
-        stack = Stack()
+        stack = SlowStack()
         got: list[tuple[int, float]] = []
         lock = threading.Lock()
 
