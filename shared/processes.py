@@ -22,7 +22,7 @@ SUPERVISED = (SIM, LOCALIZATION, PERCEPTION, PLATFORM_CONTROL, ARM_CONTROL)
 # each class says so with ``needs_scenario``, and a test checks the two agree).
 SCENARIO_READERS = (SIM, LOCALIZATION, PERCEPTION, ARM_CONTROL, COORDINATOR)
 # Hardware bridges: they replace the simulator on the real robot.
-BRIDGES = ("segway_rmp", "sick_lms", "kuka_fri")
+BRIDGES = ("segway_rmp", "sick_lms", "kuka_fri", "camera", "schunk_pg70")
 
 SERVICES = (SIM, *CONTROLLERS, *BRIDGES)
 

@@ -21,9 +21,13 @@ def run_service(argv: list[str]) -> int:
     if name not in processes.SERVICES:
         print(f"mobman service: unknown service {name!r}; known: {', '.join(service_names())}", file=sys.stderr)
         return 2
-    module = processes.module_for(name)
+    return run_module(processes.module_for(name), f"mobman service {name}", rest)
+
+
+def run_module(module: str, prog: str, argv: list[str]) -> int:
+    """Run ``python -m module`` in this process with ``argv``; its exit code."""
     importlib.import_module(module)  # fail early, with a clear import error
-    sys.argv = [f"mobman service {name}", *rest]
+    sys.argv = [prog, *argv]
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit as exc:

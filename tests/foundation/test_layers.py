@@ -74,9 +74,14 @@ def test_controllers_import_no_plotting_recording_or_evaluation():
 
 
 def test_no_service_imports_another():
+    """Services talk over the bus. The bring-up tools beside them (services/*.py: the hardware
+    check) drive every bridge's codec, so they may import bridges, but no controller."""
+
     def forbidden(path: Path):
-        own = path.relative_to(ROOT / "services").parts[0]
-        return tuple(f"services.{s}" for s in (*processes.CONTROLLERS, *processes.BRIDGES) if s != own)
+        parts = path.relative_to(ROOT / "services").parts
+        if len(parts) == 1:
+            return tuple(f"services.{s}" for s in processes.CONTROLLERS)
+        return tuple(f"services.{s}" for s in (*processes.CONTROLLERS, *processes.BRIDGES) if s != parts[0])
 
     assert violations("services", forbidden) == []
 
