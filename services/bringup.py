@@ -242,8 +242,9 @@ class Emulators:
         from services.camera.emulator import CameraEmulator, MovingMarker
         from services.kuka_fri.emulator import KrcEmulator
         from services.schunk_pg70.emulator import Pg70Emulator
-        from services.segway_rmp.emulator import RmpEmulator, SlcanPtyTransport
+        from services.segway_rmp.emulator import RmpEmulator
         from services.sick_lms.emulator import LmsEmulator
+        from shared.slcan import SlcanPtyTransport
 
         self.rmp = RmpEmulator(SlcanPtyTransport())
         self.lms = LmsEmulator()

@@ -577,6 +577,25 @@ class ServiceRunner:
                     stopping.wait(delay)
 
 
+def parse_settings(process_cls: type[Process], argv: list[str] | None = None,
+                   env: Mapping[str, str] | None = None) -> Settings:
+    """The process's settings from its command line and the environment. Raises SettingsError."""
+    parser = build_parser(process_cls.name, process_cls.add_arguments, process_cls.__doc__, process_cls.needs_scenario)
+    return settings_from_args(process_cls.name, parser.parse_args(argv), env)
+
+
+def configure_from_settings(process_cls: type[Process], settings: Settings) -> Process:
+    """The configured process: its scenario loaded (if it needs one), then constructed. Raises MobmanError."""
+    if process_cls.needs_scenario:
+        load_run_scenario(settings)
+    return process_cls(settings)
+
+
+def configure(process_cls: type[Process], argv: list[str] | None = None, env: Mapping[str, str] | None = None):
+    """What main_for does before it opens a node: for tests of a process's step without a network."""
+    return configure_from_settings(process_cls, parse_settings(process_cls, argv, env))
+
+
 def main_for(process_cls: type[Process], argv: list[str] | None = None, bus_factory=None) -> int:
     """Entry point of every process (``python -m services.<name>``, ``python -m sim``).
 
@@ -587,18 +606,14 @@ def main_for(process_cls: type[Process], argv: list[str] | None = None, bus_fact
     ``bus_factory`` (settings, name) -> Bus lets a test run a process on another transport.
     """
     name = process_cls.name
-    parser = build_parser(name, process_cls.add_arguments, process_cls.__doc__, process_cls.needs_scenario)
     try:
-        args = parser.parse_args(argv)
-        settings = settings_from_args(name, args)
+        settings = parse_settings(process_cls, argv)
     except SettingsError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 2
     setup_logging(name, settings.log_level)
     try:
-        if process_cls.needs_scenario:
-            load_run_scenario(settings)
-        process = process_cls(settings)
+        process = configure_from_settings(process_cls, settings)
     except ScenarioError as exc:  # one line on stderr, the same from every process
         print(f"{name}: invalid scenario: {exc}", file=sys.stderr)
         return 2

@@ -62,7 +62,7 @@ class MovingMarker:
     """A looped, pre-rendered sequence: the bottle's marker sways across the image."""
 
     def __init__(self, width: int = 320, height: int = 240, frames: int = 40, sway: float = 0.04, seed: int = 1):
-        from services.perception.marker_geometry import (
+        from shared.marker_geometry import (
             marker_centre,
             pregrasp_tool_pose,
         )

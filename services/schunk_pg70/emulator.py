@@ -27,9 +27,9 @@ import can
 
 from services.schunk_pg70 import protocol as p
 from services.schunk_pg70.exceptions import MalformedFrame
-from services.segway_rmp.emulator import SlcanPtyTransport
 from shared import robot
 from shared.emulation import ThreadedEmulator, serve_fault_commands
+from shared.slcan import SlcanPtyTransport
 
 CYCLE_S = 0.002  # s, the emulator's motion step
 SPEED_MM_S = robot.GRIPPER_SPEED * 1000.0  # opening speed (the simulator's PG70 figure)

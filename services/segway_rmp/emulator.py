@@ -19,12 +19,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import select
 import sys
 import threading
 import time
-import tty
 from collections import deque
 from dataclasses import dataclass
 
@@ -35,6 +32,7 @@ from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
 from shared import robot
 from shared.emulation import ThreadedEmulator, serve_fault_commands
+from shared.slcan import SlcanPtyTransport
 
 CYCLE_S = 0.01  # the RMP sends its burst every 10 ms
 RAMP_DECEL = 2.0  # m/s^2 and rad/s^2 of the ramp to zero after a stale command (emulator choice)
@@ -61,65 +59,6 @@ class VirtualTransport:
 
     def close(self) -> None:
         self.bus.shutdown()
-
-
-class SlcanPtyTransport:
-    """The adapter side of slcan on a pty master: answers set-up commands, relays frames."""
-
-    def __init__(self) -> None:
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)  # no echo before the bridge opens it
-        self.path = os.ttyname(self.slave)
-        self._buf = bytearray()
-        self.opened = False
-        self.malformed_rx = 0
-
-    def send(self, ident: int, data: bytes) -> None:
-        if self.opened:
-            os.write(self.master, p.slcan_frame(ident, data))
-
-    def send_malformed(self) -> None:
-        if self.opened:
-            os.write(self.master, b"t40Z8000000000000000\r")  # a non-hex identifier
-
-    def receive(self) -> list[tuple[int, bytes]]:
-        out = []
-        while select.select([self.master], [], [], 0.0)[0]:
-            try:
-                chunk = os.read(self.master, 4096)
-            except OSError:
-                break  # slave side closed: wait for the next opener
-            if not chunk:
-                break
-            self._buf.extend(chunk)
-        while (end := self._buf.find(b"\r")) >= 0:
-            line = bytes(self._buf[:end])
-            del self._buf[: end + 1]
-            if line.startswith(b"t"):
-                try:
-                    out.append(p.parse_slcan_frame(line))
-                except MalformedFrame:
-                    self.malformed_rx += 1
-                    os.write(self.master, b"\a")
-                    continue
-                os.write(self.master, b"z\r")
-            else:
-                self._setup(line)
-        return out
-
-    def _setup(self, line: bytes) -> None:
-        if line in (b"O", b"L"):
-            self.opened = True
-        elif line == b"C":
-            self.opened = False
-        os.write(self.master, b"\r")  # S6, Y, C, O ... all acknowledged
-
-    def close(self) -> None:
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
 
 @dataclass

@@ -13,7 +13,7 @@ from enum import IntEnum
 from typing import NamedTuple
 
 from services.segway_rmp.exceptions import MalformedFrame
-from shared import robot
+from shared import robot, slcan
 
 CYCLE_FIRST = 0x400
 CYCLE_LAST = 0x407
@@ -253,26 +253,20 @@ def decode_command(data: bytes) -> DecodedCommand:
     return DecodedCommand(slot_i16(data, 0), slot_i16(data, 1), slot_u16(data, 2), slot_u16(data, 3))
 
 
-# --- slcan (Lawicel ASCII) ------------------------------------------------------
+# --- slcan (Lawicel ASCII): the adapter's serial protocol, in shared/slcan.py -----------------
 
 
 def slcan_frame(arbitration_id: int, data: bytes) -> bytes:
-    """``t<id:3 hex><dlc><data hex>\\r`` for a standard 11-bit frame."""
-    if not 0 <= arbitration_id <= 0x7FF or len(data) > 8:
-        raise MalformedFrame(f"id 0x{arbitration_id:x} with {len(data)} bytes cannot be a standard frame")
-    return f"t{arbitration_id:03X}{len(data)}{bytes(data).hex().upper()}\r".encode()
+    """``t<id:3 hex><dlc><data hex>\\r`` for a standard 11-bit frame. Raises MalformedFrame."""
+    try:
+        return slcan.slcan_frame(arbitration_id, data)
+    except slcan.MalformedSlcanLine as exc:
+        raise MalformedFrame(str(exc)) from exc
 
 
 def parse_slcan_frame(line: bytes) -> tuple[int, bytes]:
     """Parse one ``t...`` line (without its \\r). Raises MalformedFrame."""
     try:
-        text = line.decode("ascii")
-        if not text.startswith("t") or len(text) < 5:
-            raise ValueError("not a standard data frame")
-        ident, dlc = int(text[1:4], 16), int(text[4])
-        data = bytes.fromhex(text[5:])
-        if len(data) != dlc:
-            raise ValueError(f"dlc {dlc} but {len(data)} bytes")
-    except ValueError as exc:
-        raise MalformedFrame(f"slcan line {line!r}: {exc}") from exc
-    return ident, data
+        return slcan.parse_slcan_frame(line)
+    except slcan.MalformedSlcanLine as exc:
+        raise MalformedFrame(str(exc)) from exc

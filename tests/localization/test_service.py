@@ -11,8 +11,8 @@ from services.localization.exceptions import LocalizationSettingsError
 from services.localization.service import Localization
 from shared import codec, messages
 from shared.exceptions import MobmanError
-from shared.runtime import StepContext, build_parser, settings_from_args
-from shared.scenario import DEFAULT_SCENARIO, load_scenario
+from shared.runtime import StepContext, configure
+from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 from sim import sensors
 from sim.world import Commands, World
 
@@ -20,8 +20,7 @@ SC = load_scenario(DEFAULT_SCENARIO)
 
 
 def make_service(*argv: str) -> Localization:
-    args = build_parser("localization", Localization.add_arguments).parse_args(list(argv))
-    return Localization(settings_from_args("localization", args, env={}))
+    return configure(Localization, list(argv), env={})
 
 
 def context(tick, odom=None, scan=None, fresh=("sensor/odom", "sensor/scan")) -> StepContext:
@@ -50,7 +49,7 @@ def test_settings():
 def test_bad_scenario_refused_with_a_named_error(tmp_path):
     path = tmp_path / "broken.toml"
     path.write_text('name = "x"\nseed = "not a number"\n')
-    with pytest.raises(LocalizationSettingsError) as info:
+    with pytest.raises(ScenarioError) as info:  # the one error of a bad scenario, from every process
         make_service("--scenario", str(path))
     assert isinstance(info.value, MobmanError)  # main_for exits 2 on it
     assert str(path) in str(info.value)  # says which file

@@ -12,7 +12,8 @@ from shared.marker_geometry import marker_centre, pregrasp_tool_pose
 from services.perception.service import Perception
 from shared import codec, messages
 from shared.robot import camera_in_tool, camera_matrix
-from shared.runtime import StepContext, build_parser, settings_from_args
+from shared.runtime import StepContext, configure
+from shared.scenario import ScenarioError
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from shared.exceptions import SettingsError
 from sim.camera import render_camera
@@ -36,8 +37,7 @@ def validated(msg: dict) -> dict:
 
 
 def service(*argv: str) -> Perception:
-    args = build_parser("perception", Perception.add_arguments).parse_args(list(argv))
-    return Perception(settings_from_args("perception", args, env={}))
+    return configure(Perception, list(argv), env={})
 
 
 def ctx(camera: dict | None, plan: dict | None = None, fresh: bool = True) -> StepContext:
@@ -99,7 +99,7 @@ def test_plan_task_selects_the_object_and_its_desired_area(tmp_path):
 
 @pytest.mark.parametrize("argv", [("--gain-lateral", "0"), ("--max-speed", "-1"), ("--scenario", "/nonexistent.toml")])
 def test_bad_settings_are_refused(argv):
-    with pytest.raises(SettingsError):
+    with pytest.raises((SettingsError, ScenarioError)):  # both are MobmanErrors: main_for exits 2
         service(*argv)
 
 

@@ -63,6 +63,10 @@ async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_c
                 frame = await asyncio.wait_for(ws.recv(), timeout=0.5)
             except TimeoutError:
                 continue
+            except websockets.exceptions.ConnectionClosedOK:
+                if end is None:
+                    raise  # closed before the channels came: a failure
+                break  # the run ended (the viewer stops with it) while we watched: the session is over
             if isinstance(frame, str):
                 msg = json.loads(frame)
                 got.text_ops.append(msg.get("op", ""))

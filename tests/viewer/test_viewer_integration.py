@@ -40,7 +40,7 @@ from tests.viewer.foxglove_ws import watch
 # suite's 300 s default at load 45 (the run's start-up alone can take minutes), hence 900 s.
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
-SIM_SECONDS = 4.0  # the run's max_time: long enough for every key, short for the test's wall time
+SIM_SECONDS = 20.0  # the run's max_time: longer than the client's watch even when lockstep runs fast
 WATCH_S = 6.0  # how long the WebSocket client stays subscribed
 
 
