@@ -98,3 +98,15 @@ class SlcanPtyTransport:
                 os.close(fd)
             except OSError:
                 pass
+
+
+def shutdown_can_bus(bus) -> None:
+    """Shut a python-can bus down if there is one; a bus that is already gone (the adapter unplugged) is fine."""
+    if bus is None:
+        return
+    import can  # only the CAN bridges call this
+
+    try:
+        bus.shutdown()
+    except (can.CanError, OSError):
+        pass  # nothing left to close

@@ -25,6 +25,7 @@ import numpy as np
 from services.schunk_pg70 import protocol as p
 from services.schunk_pg70.exceptions import MalformedFrame
 from shared import robot
+from shared.slcan import shutdown_can_bus
 
 log = logging.getLogger("mobman.schunk_pg70")
 
@@ -266,12 +267,8 @@ class Pg70Bridge:
         self.counters["acks_sent"] += 1
 
     def _disconnect(self) -> None:
-        if self._bus is not None:
-            try:
-                self._bus.shutdown()
-            except (can.CanError, OSError):
-                pass
-            self._bus = None
+        shutdown_can_bus(self._bus)
+        self._bus = None
 
     def run(self, stop: threading.Event) -> None:
         period = 1.0 / self.settings.poll_rate

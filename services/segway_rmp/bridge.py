@@ -21,6 +21,7 @@ import can
 from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
 from shared import robot
+from shared.slcan import shutdown_can_bus
 
 log = logging.getLogger("mobman.segway_rmp")
 
@@ -176,12 +177,8 @@ class RmpBridge:
         self._last_rx = time.monotonic()
 
     def _disconnect(self) -> None:
-        if self._bus is not None:
-            try:
-                self._bus.shutdown()
-            except (can.CanError, OSError):
-                pass
-            self._bus = None
+        shutdown_can_bus(self._bus)
+        self._bus = None
 
     def run(self, stop: threading.Event) -> None:
         period = 1.0 / self.settings.rate
