@@ -11,6 +11,12 @@ frames: the latest only); one thread decodes, converts and logs. When the queue 
 the oldest sample is dropped and counted; a sample that cannot be decoded or converted is
 counted too; the view never stops for bad input. The camera is converted to JPEG only
 while a client is subscribed to it.
+
+The view is an observer and must not slow the loop it watches: each input key is taken at
+most ``--max-rate`` times per wall second on average (a token bucket of 10) (30 Hz: every tick of a 20 Hz real-time run,
+a thinned stream of a lockstep run that goes faster than real time; the thinned samples
+are counted, not errors), and the process lowers its own priority (``--nice``, 10) so the
+control processes win the CPU whenever both want it.
 """
 
 from __future__ import annotations
@@ -35,6 +41,9 @@ DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
 QUEUE_LEN = 2000  # samples waiting to be converted (a few seconds of the whole system)
 STATS_EVERY_S = 10.0
+DEFAULT_MAX_RATE_HZ = 30.0  # above the paper's 20 Hz, so a real-time run is shown tick by tick
+DEFAULT_NICE = 10
+BURST = 10.0  # samples per key that may come at once (a lockstep run under load is bursty)
 
 
 class ViewerStats:
@@ -47,21 +56,41 @@ class ViewerStats:
         self.queue_full = 0
         self.camera_superseded = 0
         self.camera_skipped = 0  # no client subscribed to the image: not encoded
+        self.rate_limited = 0  # samples above --max-rate per key: thinned, not lost data
         self.bad_payload = 0
         self.conversion_errors = 0
         self.last_error = ""
 
     def line(self) -> str:
         return (f"received {self.received}, converted {self.converted}, published {self.published} Foxglove messages; "
+                f"thinned to --max-rate {self.rate_limited}; "
                 f"dropped: queue full {self.queue_full}, camera superseded {self.camera_superseded}, "
                 f"undecodable {self.bad_payload}, unconvertible {self.conversion_errors}"
                 + (f" (last: {self.last_error})" if self.last_error else ""))
 
 
+class RateLimiter:
+    """--max-rate per key as a token bucket: the mean rate is bounded, a burst of a loaded lockstep run is not cut."""
+
+    def __init__(self, rate_hz: float, burst: float = BURST) -> None:
+        self.rate_hz = rate_hz  # 0: no limit
+        self.burst = burst
+        self._tokens: dict[str, tuple[float, float]] = {}  # key -> (tokens, when)
+
+    def take(self, key: str, now: float) -> bool:
+        if self.rate_hz <= 0:
+            return True
+        tokens, then = self._tokens.get(key, (self.burst, now))
+        tokens = min(self.burst, tokens + (now - then) * self.rate_hz)
+        taken = tokens >= 1.0
+        self._tokens[key] = (tokens - 1.0 if taken else tokens, now)
+        return taken
+
+
 class Viewer:
     """Zenoh subscribers → conversion → Foxglove channels on one foxglove.Context (the server's)."""
 
-    def __init__(self, session: zenoh.Session, robot: str, scenario, context) -> None:
+    def __init__(self, session: zenoh.Session, robot: str, scenario, context, max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> None:
         from shared import foxglove_convert as fc
 
         self._fc = fc
@@ -75,13 +104,19 @@ class Viewer:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._subs: list[Any] = []
+        self._limiter = RateLimiter(max_rate_hz)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on a zenoh thread: copy, enqueue, return.
         key = str(sample.key_expr)[len(self.prefix):]
-        data = sample.payload.to_bytes()
+        now = time.monotonic()
         with self._lock:
             self.stats.received += 1
+            if not self._limiter.take(key, now):
+                self.stats.rate_limited += 1
+                return
+        data = sample.payload.to_bytes()
+        with self._lock:
             if key == "sensor/camera":
                 if self._camera is not None:
                     self.stats.camera_superseded += 1
@@ -186,6 +221,11 @@ def run_view(args: argparse.Namespace) -> int:
     except (SettingsError, MobmanError) as exc:
         print(f"mobman view: {exc}", file=sys.stderr)
         return 2
+    if args.max_rate < 0:
+        print("mobman view: --max-rate must be ≥ 0 (0: no limit)", file=sys.stderr)
+        return 2
+    if args.nice:
+        os.nice(args.nice)  # an observer: the control processes come first
     import foxglove
 
     context = foxglove.Context()
@@ -206,7 +246,7 @@ def run_view(args: argparse.Namespace) -> int:
     viewer: Viewer | None = None
     try:
         with zenoh.open(settings.zenoh_config()) as session:
-            viewer = Viewer(session, settings.robot, scenario, context).start()
+            viewer = Viewer(session, settings.robot, scenario, context, args.max_rate).start()
             if not args.quiet:
                 print(f"mobman view: Foxglove WebSocket on ws://{args.host}:{server.port} for mobman/{settings.robot}/** "
                       f"via {','.join(settings.connect) or settings.mode}"
@@ -235,6 +275,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", help="scenario whose world to draw (default $MOBMAN_SCENARIO, set by `mobman run`; else none)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--quiet", action="store_true", help="no start-up and statistics lines")
+    parser.add_argument("--max-rate", type=float, default=DEFAULT_MAX_RATE_HZ,
+                        help=f"at most this many samples per key per wall second (default {DEFAULT_MAX_RATE_HZ:g} Hz; 0: every sample)")
+    parser.add_argument("--nice", type=int, default=DEFAULT_NICE,
+                        help=f"raise the process's niceness by this much (default {DEFAULT_NICE}; 0: unchanged)")
     add_connection_arguments(parser)
 
 

@@ -1,8 +1,8 @@
 """The live Foxglove view's cost to the control loop, the viewer's CPU, and recording sizes.
 
-Run: .venv/bin/python tests/bench/bench_viewer.py [--phase 20] [--cycles 2] [--port-base 0]
+Run: .venv/bin/python tests/bench/bench_viewer.py [--phase 6] [--cycles 4] [--scenario F]
 
-One lockstep `mobman run` of the paper scenario. While it runs, phases of --phase wall
+One lockstep `mobman run` (the two-task scenario by default). While it runs, phases of --phase wall
 seconds alternate: OFF (no viewer) and ON (`mobman view` plus a Foxglove WebSocket
 client subscribed to every channel, camera included, so the viewer converts everything).
 Per phase:
@@ -52,6 +52,34 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
 
 
+def descendants(pid: int) -> dict[int, str]:
+    """Every process under ``pid`` (the run's router, simulator and services): pid -> a short name from its command line."""
+    out: dict[int, str] = {}
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*/children"):
+            for child in task.read_text().split():
+                cmd = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+                words = [w.decode() for w in cmd if w]
+                name = next((w for w in reversed(words) if not w.startswith("-")), "?")
+                if "-m" in words:
+                    name = " ".join(words[words.index("-m") + 1:words.index("-m") + 3])
+                out[int(child)] = name
+                todo.append(int(child))
+    return out
+
+
+def cpu_snapshot(pids: dict[int, str]) -> dict[int, float]:
+    snap = {}
+    for pid in pids:
+        try:
+            snap[pid] = cpu_seconds(pid)
+        except (FileNotFoundError, ProcessLookupError):
+            pass
+    return snap
+
+
 def pct(values, q) -> float:
     return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else float("nan")
 
@@ -81,8 +109,12 @@ def sizes(path: Path) -> tuple[dict[str, int], float]:
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--phase", type=float, default=20.0, help="wall seconds per phase")
-    ap.add_argument("--cycles", type=int, default=2, help="OFF/ON cycles")
+    ap.add_argument("--phase", type=float, default=6.0, help="wall seconds per phase")
+    ap.add_argument("--cycles", type=int, default=4, help="OFF/ON cycles (fewer when the mission ends first)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="run in real time (20 Hz) and measure the loop as the delay from each tick's clock to its cmd/wheels")
+    ap.add_argument("--scenario", default=str(ROOT / "shared/scenarios/two-tasks.toml"),
+                    help="the mission to run; the longest bundled one by default, so that a quiet machine fits the cycles")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-viewer-"))
     port = free_port()
@@ -97,14 +129,16 @@ def main() -> int:
         return subprocess.Popen(argv, cwd=ROOT, env=e, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
     run = start("run", [sys.executable, "-m", "shared.cli", "run", "--listen", endpoint, "--robot", robot, "--out", str(tmp / "out"),
-                        "--quiet", "--max-wall", "3000"])
+                        "--scenario", args.scenario, "--quiet", "--max-wall", "3000"]
+                        + (["--realtime"] if args.realtime else []))
     wait_port(port, 60)
     with_fox, without_fox = tmp / "with.mcap", tmp / "without.mcap"
     recs = [start("rec-with", [sys.executable, "-m", "shared.cli", "record", "-o", str(with_fox), f"mobman/{robot}/**",
-                               "--connect", endpoint, "--quiet", "--scenario", str(ROOT / "shared/scenarios/paper.toml")]),
+                               "--connect", endpoint, "--quiet", "--scenario", args.scenario]),
             start("rec-without", [sys.executable, "-m", "shared.cli", "record", "-o", str(without_fox), f"mobman/{robot}/**",
                                   "--connect", endpoint, "--quiet", "--no-foxglove"])]
     ticks: list[tuple[float, int]] = []
+    wheels: dict[int, float] = {}  # tick -> arrival of its first cmd/wheels
     lock = threading.Lock()
     phases: list[dict] = []
     try:
@@ -113,7 +147,13 @@ def main() -> int:
                 with lock:
                     ticks.append((time.monotonic(), msg["tick"]))
 
+            def on_wheels(_k, msg) -> None:
+                if msg.get("tick") is not None:
+                    with lock:
+                        wheels.setdefault(msg["tick"], time.monotonic())
+
             bus.subscribe("clock", on_clock)
+            bus.subscribe("cmd/wheels", on_wheels)
             deadline = time.monotonic() + 600
             while len(ticks) < 40 and time.monotonic() < deadline:
                 if run.poll() is not None:  # e.g. the controllers were not alive within mobman run's start-up limit
@@ -125,14 +165,22 @@ def main() -> int:
                 return 1
             print(f"bench_viewer: run up ({len(ticks)} ticks); phases of {args.phase:.0f} s, {args.cycles} OFF/ON cycles; load "
                   f"{os.getloadavg()[0]:.1f}", flush=True)
+            # The benchmark's own WebSocket client stands in for a Foxglove on another machine: it must not
+            # compete with the control processes either (the viewer lowers its own priority).
+            os.nice(10)
+            procs = descendants(run.pid)
             for cycle in range(args.cycles):
-                t0 = time.monotonic()
+                if run.poll() is not None:
+                    print(f"bench_viewer: the mission ended after {cycle} cycles", flush=True)
+                    break
+                t0, c0 = time.monotonic(), cpu_snapshot(procs)
                 time.sleep(args.phase)
-                phases.append({"name": f"OFF {cycle + 1}", "t0": t0, "t1": time.monotonic()})
+                phases.append({"name": f"OFF {cycle + 1}", "t0": t0, "t1": time.monotonic(), "cpu0": c0, "cpu1": cpu_snapshot(procs)})
                 vport = free_port()
                 viewer = start(f"viewer-{cycle}", [sys.executable, "-m", "shared.cli", "view", "--connect", endpoint, "--robot", robot,
-                                                   "--port", str(vport), "--scenario", str(ROOT / "shared/scenarios/paper.toml")])
+                                                   "--port", str(vport), "--scenario", args.scenario])
                 wait_port(vport, 60)
+                marks: list[dict[int, float]] = []
                 cpu: list[float] = []
                 stop_cpu = threading.Event()
 
@@ -145,15 +193,18 @@ def main() -> int:
 
                 sampler = threading.Thread(target=sample_cpu, daemon=True)
                 sampler.start()  # from the viewer's start: its CPU with a client subscribed to everything
-                got = watch(vport, fc.TOPICS, args.phase, wait_channels=fc.TOPICS, timeout=120)
+                got = watch(vport, fc.TOPICS, args.phase, wait_channels=fc.TOPICS, timeout=120,
+                            on_subscribed=lambda marks=marks: marks.append(cpu_snapshot(procs)))
                 stop_cpu.set()
                 sampler.join()
-                phases.append({"name": f"ON {cycle + 1}", "t0": got.subscribed_at, "t1": got.ended_at, "client": got})
+                phases.append({"name": f"ON {cycle + 1}", "t0": got.subscribed_at, "t1": got.ended_at, "client": got,
+                               "cpu0": marks[0], "cpu1": cpu_snapshot(procs)})
                 phases[-1]["cpu"] = cpu
                 os.killpg(viewer.pid, signal.SIGTERM)
                 viewer.wait(20)
             with lock:
                 seen = list(ticks)
+                answered = dict(wheels)
     finally:
         for r in recs:
             if r.poll() is None:
@@ -167,11 +218,45 @@ def main() -> int:
             log.close()
 
     print("\n1. control-loop period (lockstep: wall time between consecutive clock ticks), per phase")
+    pooled: dict[str, list[float]] = {"OFF": [], "ON": []}
     for ph in phases:
         sel = [(t, k) for t, k in seen if ph["t0"] <= t <= ph["t1"]]
         dts = [t2 - t1 for (t1, k1), (t2, k2) in itertools.pairwise(sel) if k2 == k1 + 1]
+        ph["median"] = pct(dts, 50)
+        pooled[ph["name"].split()[0]].extend(dts)
         print(f"  {ph['name']:<6} {len(dts):5d} ticks  median {1e3 * pct(dts, 50):7.1f} ms  p99 {1e3 * pct(dts, 99):7.1f} ms  "
               f"({len(dts) / max(ph['t1'] - ph['t0'], 1e-9):.2f} ticks/s)")
+    for name, dts in pooled.items():
+        print(f"  all {name:<3} {len(dts):5d} ticks  median {1e3 * pct(dts, 50):7.1f} ms  p99 {1e3 * pct(dts, 99):7.1f} ms")
+    if args.realtime:
+        print("  clock → cmd/wheels of the same tick (the loop's latency; real time: the period is fixed at 50 ms)")
+        pooled_lat: dict[str, list[float]] = {"OFF": [], "ON": []}
+        for ph in phases:
+            lat = [answered[k] - t for t, k in seen if ph["t0"] <= t <= ph["t1"] and k in answered]
+            pooled_lat[ph["name"].split()[0]].extend(lat)
+            print(f"  {ph['name']:<6} {len(lat):5d} ticks  median {1e3 * pct(lat, 50):7.1f} ms  p99 {1e3 * pct(lat, 99):7.1f} ms")
+        for name, lat in pooled_lat.items():
+            print(f"  all {name:<3} {len(lat):5d} ticks  median {1e3 * pct(lat, 50):7.1f} ms  p99 {1e3 * pct(lat, 99):7.1f} ms")
+        print(f"  latency ON/OFF: median {pct(pooled_lat['ON'], 50) / pct(pooled_lat['OFF'], 50):.3f}, "
+              f"p99 {pct(pooled_lat['ON'], 99) / pct(pooled_lat['OFF'], 99):.3f}")
+    print("\n   CPU time of the run's processes per tick (load-independent: what the loop itself spends), pooled by phase kind")
+    per_tick: dict[str, dict[str, list[float]]] = {"OFF": {}, "ON": {}}
+    for ph in phases:
+        n = sum(1 for t, _ in seen if ph["t0"] <= t <= ph["t1"])
+        kind = ph["name"].split()[0]
+        for pid, name in procs.items():
+            if pid in ph["cpu0"] and pid in ph["cpu1"] and n:
+                per_tick[kind].setdefault(name, []).append((ph["cpu1"][pid] - ph["cpu0"][pid]) / n)
+    for name in sorted(per_tick["OFF"]):
+        off, on = per_tick["OFF"][name], per_tick["ON"].get(name, [])
+        print(f"  {name:<36} OFF {1e3 * pct(off, 50):6.2f} ms/tick  ON {1e3 * pct(on, 50):6.2f} ms/tick  "
+              f"ratio {pct(on, 50) / max(pct(off, 50), 1e-9):.3f}")
+    ratios = [on["median"] / off["median"] for off, on in itertools.pairwise(phases)
+              if off["name"].startswith("OFF") and on["name"].startswith("ON")]
+    if ratios:
+        print(f"  ON/OFF median ratio per cycle: {' '.join(f'{r:.3f}' for r in ratios)}; "
+              f"median of ratios {float(np.median(ratios)):.3f}; p99 ratio (pooled) "
+              f"{pct(pooled['ON'], 99) / pct(pooled['OFF'], 99):.3f}")
     print("\n2. the viewer (ON phases)")
     for ph in phases:
         if "client" not in ph:

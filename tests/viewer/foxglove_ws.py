@@ -44,7 +44,8 @@ class Received:
         return (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
 
 
-async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_channels: tuple[str, ...], timeout: float) -> Received:
+async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_channels: tuple[str, ...], timeout: float,
+                   on_subscribed=None) -> Received:
     got = Received()
     subs: dict[int, str] = {}
     # proxy=None: never route a loopback test through an HTTP proxy from the environment
@@ -81,6 +82,8 @@ async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_c
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": wanted}))
                     got.subscribed_at = time.monotonic()
                     end = got.subscribed_at + duration
+                    if on_subscribed is not None:
+                        on_subscribed()
             else:
                 if frame[0] != MESSAGE_DATA:
                     continue
@@ -92,7 +95,10 @@ async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_c
     return got
 
 
-def watch(port: int, subscribe: tuple[str, ...], duration: float, wait_channels: tuple[str, ...] = (), timeout: float = 60.0) -> Received:
+def watch(port: int, subscribe: tuple[str, ...], duration: float, wait_channels: tuple[str, ...] = (), timeout: float = 60.0,
+          on_subscribed=None) -> Received:
     """Connect to ws://127.0.0.1:port, wait for serverInfo and the advertise of ``wait_channels`` and
-    ``subscribe``, subscribe to ``subscribe`` and collect their messages for ``duration`` seconds."""
-    return asyncio.run(_session(f"ws://127.0.0.1:{port}", subscribe, duration, tuple(wait_channels) + tuple(subscribe), timeout))
+    ``subscribe``, subscribe to ``subscribe`` and collect their messages for ``duration`` seconds
+    (``on_subscribed()`` is called once, right after the subscribe is sent)."""
+    return asyncio.run(_session(f"ws://127.0.0.1:{port}", subscribe, duration, tuple(wait_channels) + tuple(subscribe), timeout,
+                                on_subscribed))

@@ -217,3 +217,20 @@ def test_the_layout_in_docs_is_the_built_one_and_names_only_real_topics():
     walk(json.loads(text))
     assert named and named <= set(fc.TOPICS), named - set(fc.TOPICS)
     assert {"/weights/top", "/camera/image", "/mission", "/world", "/robot", "/scan"} <= named
+
+
+# --- the viewer's --max-rate (a token bucket per key) ----------------------------------------
+
+
+def test_rate_limiter_bounds_the_mean_rate_and_passes_a_slower_stream_whole():
+    from shared.commands.view import RateLimiter
+
+    fast = RateLimiter(30.0)
+    taken = sum(fast.take("sensor/scan", i / 100.0) for i in range(1000))  # 100 Hz for 10 s
+    assert taken == pytest.approx(30 * 10 + 10, abs=2)  # 30 Hz plus the initial burst of 10
+    slow = RateLimiter(30.0)
+    bursty = [k * 0.05 + (0.0 if k % 2 else 0.04) for k in range(400)]  # 20 Hz on average, in pairs 10 ms apart
+    assert all(slow.take("coord/weights", t) for t in sorted(bursty))
+    assert all(RateLimiter(0.0).take("k", 0.0) for _ in range(100))  # 0: no limit
+    keys = RateLimiter(1.0, burst=1.0)
+    assert keys.take("a", 0.0) and keys.take("b", 0.0) and not keys.take("a", 0.1)  # one bucket per key

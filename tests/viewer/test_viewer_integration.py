@@ -30,6 +30,7 @@ from mcap.reader import make_reader
 from shared import foxglove_convert as fc
 from shared import robot as robot_model
 from shared.bus import Bus, BusSettings
+from shared.commands.view import DEFAULT_MAX_RATE_HZ
 from shared.recording import iter_messages
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from tests.conftest import ROOT, Process, free_port, wait_port, wait_until
@@ -124,18 +125,19 @@ def test_client_receives_scan_and_weights_at_the_run_rate(run):
     weights = [json.loads(p) for _, _, p in c.messages["/weights/top"]]
     assert len(scans) > 5 and len(weights) > 5
     assert all(len(s.ranges) == 181 for s in scans)
-    # Every tick of the window came through: scan stamps (sim time) and weight ticks are consecutive.
     scan_ticks = [round((s.timestamp.seconds + s.timestamp.nanos * 1e-9) * rate) for s in scans]
     weight_ticks = [w["tick"] for w in weights]
-    for ticks in (scan_ticks, weight_ticks):
-        assert ticks == list(range(ticks[0], ticks[0] + len(ticks))), ticks
-    # The same rate as an independent Zenoh subscriber saw in the same window.
-    for topic, key in (("/scan", "sensor/scan"), ("/weights/top", "coord/weights")):
+    # The run's rate as an independent Zenoh subscriber saw it in the same window; the viewer takes
+    # every tick up to its --max-rate (30 Hz) and thins a faster lockstep run to that rate.
+    for topic, key, ticks in (("/scan", "sensor/scan", scan_ticks), ("/weights/top", "coord/weights", weight_ticks)):
         arrivals = [a for a, _, _ in c.messages[topic]]
         zt = _ticks_in_window(run["zenoh"][key], arrivals[0], arrivals[-1])
         zenoh_rate = (len(zt) - 1) / (arrivals[-1] - arrivals[0])
         print(f"{topic}: client {c.rate(topic):.2f} Hz, zenoh {key} {zenoh_rate:.2f} Hz, {len(arrivals)} messages")
-        assert c.rate(topic) == pytest.approx(zenoh_rate, rel=0.2, abs=0.5)
+        assert c.rate(topic) == pytest.approx(min(zenoh_rate, DEFAULT_MAX_RATE_HZ), rel=0.2, abs=0.5)
+        assert ticks == sorted(set(ticks)), ticks  # in order, none twice
+        if zenoh_rate < 0.7 * DEFAULT_MAX_RATE_HZ:  # well below the limit: every tick of the window came through
+            assert ticks == list(range(ticks[0], ticks[0] + len(ticks))), ticks
     tf_pb = importlib.import_module("foxglove_schemas_protobuf.FrameTransforms_pb2").FrameTransforms
     tfs = [tf_pb.FromString(p) for _, _, p in c.messages["/tf"]]
     assert tfs and {t.child_frame_id for t in tfs[-1].transforms} >= {"base", "arm_base", "tool", *fc.LINK_FRAMES}
