@@ -65,6 +65,20 @@ def _wait_port(host: str, port: int, timeout: float, proc: subprocess.Popen) -> 
     raise RuntimeError(f"the router does not listen on {host}:{port} after {timeout} s")
 
 
+def die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when ``mobman run`` dies, however it dies (SIGKILL included).
+
+    Linux's PR_SET_PDEATHSIG; elsewhere nothing (the children are then stopped only by a run that
+    exits normally). Each child has its own session, so without this a killed run would orphan them.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
 class Processes:
     """The run's child processes, each in its own process group, logs under OUT/logs."""
 
@@ -77,7 +91,8 @@ class Processes:
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = open(self.log_dir / f"{name}.log", "wb")
         self._logs.append(log)
-        proc = subprocess.Popen(argv, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(argv, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                                preexec_fn=die_with_parent)  # noqa: PLW1509 -- one prctl call, no locks taken
         self.children[name] = proc
         # which process is which, for a user (or a test) who wants to signal one
         # written whole then renamed, so a reader never sees a half-written file
@@ -226,7 +241,7 @@ def _start_viewer(args, robot: str, env: dict, log_dir: Path) -> subprocess.Pope
     log = open(log_dir / "viewer.log", "wb")  # noqa: SIM115 -- handed to the child, closed below
     proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "view", "--connect", args.listen, "--robot", robot,
                              "--port", str(args.view_port)], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=die_with_parent)  # noqa: PLW1509
     log.close()  # the child holds its own descriptor
     print(f"mobman run: Foxglove view on ws://127.0.0.1:{args.view_port} (log: {log_dir / 'viewer.log'})", flush=True)
     return proc

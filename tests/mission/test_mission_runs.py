@@ -160,3 +160,34 @@ def test_killing_a_service_mid_run_stops_the_robot_and_is_reported(tmp_path):
     for pid in json.loads(pids.read_text()).values():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_sigkill_of_mobman_run_leaves_no_process_behind(tmp_path):
+    """Each child runs in its own session, so only PR_SET_PDEATHSIG ties it to the run (shared/commands/run.py)."""
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "shared.cli", "run", "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    pids_file = out / "logs" / "pids.json"
+    try:
+        wait_until(lambda: pids_file.exists() and "sim" in json.loads(pids_file.read_text()), timeout=180,
+                   what="every process started")
+        pids = json.loads(pids_file.read_text())
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        killed = time.monotonic()
+
+        def gone(pid: int) -> bool:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return True
+            return False
+
+        wait_until(lambda: all(gone(p) for p in pids.values()), timeout=30, what=f"the run's children gone ({pids})")
+        print(f"{len(pids)} children gone {time.monotonic() - killed:.2f} s after SIGKILL of mobman run")
+    finally:
+        for pid in json.loads(pids_file.read_text()).values() if pids_file.exists() else ():
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
