@@ -186,11 +186,17 @@ def _stop(state: ControlState, dt: float, s: ControlSettings, mode: str) -> Tick
 
 
 def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlSettings,
-                 rng: np.random.Generator | None = None) -> TickResult:
-    """One control tick (see module docstring). Never raises on bad data: it stops instead."""
+                 rng: np.random.Generator | None = None, guide=None) -> TickResult:
+    """One control tick (see module docstring). Never raises on bad data: it stops instead.
+
+    ``guide`` (``route.Guide``, optional): the route layer's psi_tar and d_tar in place of the
+    straight line to the target, and during a recovery its motion in place of the dynamics'.
+    """
     if not (_finite(dt) and dt > 0.0):
         return _stop(state, 1e-3, s, "error")
     reason = _gate(inputs)
+    if reason is None and guide is not None and guide.stop:
+        reason = "route_" + guide.status  # unreachable, or waiting for a way to open
     if reason is not None:
         return _stop(state, dt, s, reason)
     pose, scan = inputs.pose, inputs.scan
@@ -198,6 +204,8 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     tx, ty = (float(c) for c in np.asarray(inputs.plan["platform_target"], dtype=float))
     d_tar = math.hypot(tx - x, ty - y)
     psi_tar = math.atan2(ty - y, tx - x)
+    if guide is not None:
+        psi_tar, d_tar = guide.psi_tar, guide.d_tar
     try:
         obs = scan_to_obstacles(scan["ranges"], scan["angle_min"], scan["angle_increment"], scan["range_max"],
                                 theta, s.sector_width)
@@ -207,6 +215,8 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
 
     w_mobile = mobile_scale(float(inputs.weights["w_mobile"]))
     v_des, yaw_des = fuse_platform_motion(w_mobile, res.v, res.phi_dot)  # Eq. 1
+    if guide is not None and guide.motion is not None:
+        v_des, yaw_des = fuse_platform_motion(w_mobile, *guide.motion)  # a recovery: back off, rotate
     r_obs = robot.FOOTPRINT_RADIUS + obs.d
     seen = np.column_stack([r_obs * np.cos(obs.bearing), r_obs * np.sin(obs.bearing)])  # platform frame
     blind, memory = update_blind_memory(state.blind, seen, (x, y, theta), dt, s)
@@ -227,5 +237,8 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
         "v_cmd": v_out, "yaw_cmd": yaw_out, "v_safe": v_safe if math.isfinite(v_safe) else -1.0,
         "n_blind": len(blind),
     }
-    return TickResult(ControlState(res.state, v_out, yaw_out, memory), {"u_left": u_left, "u_right": u_right},
+    dyn = res.state if guide is None or guide.motion is None else PlatformState(max(0.0, v_out), res.state.w)
+    if guide is not None:
+        telemetry["route_status"] = guide.status
+    return TickResult(ControlState(dyn, v_out, yaw_out, memory), {"u_left": u_left, "u_right": u_right},
                       telemetry, "run")

@@ -1,0 +1,403 @@
+"""The route layer: which way the paper's heading attractor points, and what to do when stuck.
+
+The paper's platform control (Eq. 8–21) is reactive and has local minima (a U-shaped trap, a
+gap too narrow to pass). This layer sits above it and changes one input of the dynamics: the
+target direction psi_tar (and the distance d_tar) of Eq. 13–14 and 18. It plans a route over
+the map (``shared.planning``: walls and static obstacles inflated by the footprint and a
+margin) and points psi_tar at the farthest waypoint of the route in sight; on the last leg the
+target is the stand point itself, exactly as in the paper. Eq. 8–21 are unchanged and still
+avoid what the laser sees.
+
+Per tick (``RouteFollower.update``):
+
+* **Plan** when the target changes (A* + line-of-sight smoothing; ``no_route`` when none).
+* **Occupancy layer**: laser points farther than UNMAPPED from every wall and obstacle of the
+  map (a box missing from the map, a person) are remembered for ``obstacle_life_s``. When one
+  of them lies on the remaining route (within the inflation), the route is *blocked*: a
+  replanned route that avoids them and is at most ``detour_extra`` longer is taken at once;
+  a longer detour only after the blockage has lasted ``wait_s`` (a person in a doorway walks
+  on; waiting is cheaper than a long detour). The reactive layer and the braking guard stop
+  the platform in front of the blockage meanwhile.
+* **Stuck detection**: no progress of ``progress_step`` along the route (remaining route
+  length) for ``stuck_s`` while the top level lets the platform move (|w_mobile| > 0.5), or the
+  heading oscillating (``oscillation_flips`` sign changes of the commanded yaw rate within
+  ``stuck_s``/2 without progress), triggers a **recovery**: the place ahead is marked blocked
+  for ``mark_life_s``, the platform backs off (see below), rotates towards the new route and
+  follows it. After ``max_recoveries`` recoveries towards the same target, or when no route
+  exists, the status is ``unreachable`` and the platform stops.
+* **Reversing**: the laser sees only the front half, so the platform reverses only during a
+  recovery, at most ``backoff_m`` along the way it came (it was free moments ago), at
+  ``backoff_speed``, and only where the map leaves the footprint ``stop margin`` of clearance
+  behind it. Everything else is forward driving, as in the paper.
+
+Pure (no network, no clock): the caller passes the simulated time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from services.platform_control.obstacles import scan_points
+from shared import robot
+from shared.planning import COMFORT_EXTRA, NoRoute, Route, grid_from_scenario, plan_route, segment_clearance
+from shared.planning.grid import MARGIN, map_clearance
+from shared.scenario import Scenario
+
+log = logging.getLogger("mobman.platform_control.route")
+
+UNMAPPED = 0.15  # m: a laser point this far from the map is something the map does not hold
+ARRIVED = 0.3  # m from the goal: no stuck detection in the final approach (the top level stops there)
+STATUSES = ("idle", "following", "blocked", "waiting", "recovering", "unreachable")
+
+
+@dataclass(frozen=True)
+class RouteSettings:
+    """The route layer's parameters (docs/platform_control.md, "Route layer")."""
+
+    margin: float = MARGIN  # m beyond the footprint the route keeps from the map
+    obstacle_life_s: float = 3.0  # s an unmapped laser point stays in the occupancy layer
+    wait_s: float = 6.0  # s to wait for a blockage to clear before a long detour
+    detour_extra: float = 2.0  # m: a detour at most this much longer is taken without waiting
+    stuck_s: float = 10.0  # s without progress_step along the route: stuck
+    progress_step: float = 0.25  # m
+    oscillation_flips: int = 8  # sign changes of the yaw command within stuck_s / 2
+    mark_radius: float = 0.35  # m, the place marked blocked by a recovery
+    mark_life_s: float = 60.0  # s
+    max_recoveries: int = 3  # per target; then unreachable
+    backoff_m: float = 0.3  # m, at most, along the way the platform came
+    backoff_speed: float = 0.15  # m/s
+    rotate_tol: float = 0.35  # rad: the recovery's rotation ends this close to the route direction
+    rotate_max_s: float = 4.0  # s
+    replan_period_s: float = 1.0  # s between replans when the route is out of sight
+
+
+class Guide(NamedTuple):
+    """What the route layer gives the control step.
+
+    psi_tar [rad], d_tar [m]: the target direction and distance for Eq. 13–14 and 18.
+    motion: (v [m/s], yaw rate [rad/s]) commanded instead of the dynamics' (a recovery), or None.
+    stop: True when the platform must stand (unreachable). status: one of STATUSES.
+    """
+
+    psi_tar: float
+    d_tar: float
+    motion: tuple[float, float] | None
+    stop: bool
+    status: str
+
+
+class RouteFollower:
+    """Route, occupancy layer, progress and recoveries towards the current platform target."""
+
+    def __init__(self, scenario: Scenario, settings: RouteSettings | None = None):
+        self.s = settings or RouteSettings()
+        self.scenario = scenario
+        self.grid = grid_from_scenario(scenario, margin=self.s.margin)
+        self._leg_clear = np.zeros(0)  # least clearance of each leg of the route
+        self.target: np.ndarray | None = None
+        self.route: Route | None = None
+        self.index = 0  # the route's waypoint last aimed at
+        self.status = "idle"
+        self.seen = np.zeros((0, 3))  # unmapped laser points: x, y, time seen
+        self.marks: list[tuple[float, float, float]] = []  # x, y, time marked by a recovery
+        self.recoveries = 0  # per target
+        self.recoveries_total = 0
+        self.replans = 0
+        self.blocked_since: float | None = None
+        self._best = math.inf
+        self._progress_t = 0.0
+        self._flips: list[float] = []
+        self._last_yaw_sign = 0
+        self._recovery: dict | None = None
+        self._trail: list[tuple[float, float]] = []  # recent positions, for backing off
+        self._last_replan = -math.inf
+        self.unreachable_reason = ""
+
+    # --- layers ------------------------------------------------------------------
+    def _observe(self, t: float, pose, scan: dict) -> None:
+        """Put this scan's unmapped points into the occupancy layer; forget old ones."""
+        ranges = np.asarray(scan["ranges"], dtype=float)
+        hit = ranges < float(scan["range_max"]) - 1e-6
+        px, py = scan_points(ranges, float(scan["angle_min"]), float(scan["angle_increment"]))
+        x, y, th = pose
+        c, si = math.cos(th), math.sin(th)
+        wx, wy = x + c * px[hit] - si * py[hit], y + si * px[hit] + c * py[hit]
+        unmapped = map_clearance(self.scenario, wx, wy) > UNMAPPED
+        fresh = np.column_stack([wx[unmapped], wy[unmapped], np.full(int(unmapped.sum()), t)])
+        keep = self.seen[:, 2] >= t - self.s.obstacle_life_s
+        self.seen = np.vstack([self.seen[keep], fresh])[-3000:]
+        self.marks = [m for m in self.marks if m[2] >= t - self.s.mark_life_s]
+
+    def _apply_layers(self, with_seen: bool) -> None:
+        blocked = np.zeros(self.grid.shape, bool)
+        infl = self.grid.inflation
+        pts = [(m[0], m[1], self.s.mark_radius + infl) for m in self.marks]
+        if with_seen and len(self.seen):
+            # one disc per occupied cell is enough
+            cells = np.unique(np.rint((self.seen[:, :2] - self.grid.origin) / self.grid.resolution).astype(int), axis=0)
+            pts += [(*self.grid.centre(c), infl) for c in cells]
+        for x, y, r in pts:
+            blocked |= self.grid.block_disc((x, y), r)
+        self.grid.blocked = blocked
+
+    def _plan(self, t: float, start, with_seen: bool = True) -> Route | None:
+        self._apply_layers(with_seen)
+        self._last_replan = t
+        try:
+            route = plan_route(self.grid, start, self.target)
+        except NoRoute as exc:
+            log.info("no route to %s: %s", np.round(self.target, 2).tolist(), exc)
+            return None
+        finally:
+            self.replans += 1
+        return route
+
+    def _adopt(self, route: Route, t: float) -> None:
+        self.route, self.index = route, 0
+        wp = route.waypoints
+        self._leg_clear = np.array([segment_clearance(self.grid, a, b) for a, b in zip(wp[:-1], wp[1:])])
+        self.blocked_since = None
+        self._best = route.length
+        self._progress_t = t
+
+    # --- geometry along the route ----------------------------------------------------
+    def _in_sight(self, xy, k: int) -> bool:
+        """Waypoint k can be driven to straight from xy: the leg keeps the clearance the route's
+        legs up to it have (capped as in smoothing), or what the platform has where it is."""
+        grid = self.grid
+        here = float(grid.clearance[grid.cell(xy)])
+        legs = self._leg_clear[self.index:k]
+        need = min(grid.inflation + COMFORT_EXTRA, here, float(legs.min()) if legs.size else math.inf)
+        return segment_clearance(grid, xy, self.route.waypoints[k]) >= need - 0.5 * grid.resolution
+
+    def _aim(self, xy) -> int:
+        """Index of the farthest waypoint after ``index`` in sight from xy (the next one if none)."""
+        wp = self.route.waypoints
+        k = self.index + 1
+        while k + 1 < len(wp) and self._in_sight(xy, k + 1):
+            k += 1
+        return min(k, len(wp) - 1)
+
+    def _remaining(self, xy, aim: int) -> float:
+        wp = self.route.waypoints
+        return float(np.linalg.norm(wp[aim] - xy) + np.linalg.norm(np.diff(wp[aim:], axis=0), axis=1).sum())
+
+    def _route_blocked(self, xy, aim: int) -> bool:
+        """An occupancy-layer point within the inflation of the remaining route."""
+        if not len(self.seen):
+            return False
+        legs = np.vstack([xy, self.route.waypoints[aim:]])
+        p = self.seen[:, :2]
+        best = np.full(len(p), np.inf)
+        for a, b in zip(legs[:-1], legs[1:]):
+            ab = b - a
+            u = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+            best = np.minimum(best, np.linalg.norm(a + u[:, None] * ab - p, axis=1))
+        # points right at the platform are what the reactive layer is already avoiding
+        far_enough = np.linalg.norm(p - xy, axis=1) > robot.FOOTPRINT_RADIUS + 0.1
+        return bool(((best < self.grid.inflation) & far_enough).any())
+
+    # --- the tick -----------------------------------------------------------------------------
+    def update(self, t: float, pose, target, scan: dict, w_mobile: float, yaw_cmd: float) -> Guide | None:
+        """The guide for this tick, or None without a target (the caller stops as before)."""
+        x, y, th = (float(v) for v in pose)
+        xy = np.array([x, y])
+        self._trail = (self._trail + [(x, y)])[-400:]
+        if target is None:
+            self.target, self.route, self.status = None, None, "idle"
+            return None
+        target = np.asarray(target, dtype=float)[:2]
+        self._observe(t, (x, y, th), scan)
+        if self.target is None or float(np.linalg.norm(target - self.target)) > 0.05:
+            self._new_target(t, xy, target)
+        direct = Guide(math.atan2(target[1] - y, target[0] - x), float(np.linalg.norm(target - xy)), None, False,
+                       self.status)
+        if self.status == "unreachable":
+            return direct._replace(stop=True)
+        if self.route is None:
+            return self._no_route(t, xy, direct)
+        if self._recovery is not None:
+            return self._recover(t, xy, th, direct)
+
+        aim = self._aim(xy)
+        if aim > self.index + 1 or (aim == self.index + 1 and self._in_sight(xy, aim)):
+            self.index = aim - 1  # waypoints before the one aimed at are behind us
+        elif t - self._last_replan >= self.s.replan_period_s:
+            # the next waypoint is out of sight (the reactive layer took us off the route): replan
+            route = self._plan(t, xy)
+            if route is not None:
+                self._adopt(route, t)
+                aim = self._aim(xy)
+        remaining = self._remaining(xy, aim)
+        self._handle_blockage(t, xy, aim, remaining)
+        aim = self._aim(xy)
+        remaining = self._remaining(xy, aim)
+        if self._stuck(t, remaining, w_mobile, yaw_cmd, float(np.linalg.norm(target - xy))):
+            self._start_recovery(t, xy, th)
+            return self._recover(t, xy, th, direct)
+        if self.status == "unreachable":
+            return direct._replace(stop=True, status="unreachable")
+        wp = self.route.waypoints[aim]
+        if aim == len(self.route.waypoints) - 1:
+            return direct._replace(status=self.status)  # the final approach: the paper's target
+        return Guide(math.atan2(wp[1] - y, wp[0] - x), remaining, None, False, self.status)
+
+    def _new_target(self, t: float, xy, target) -> None:
+        self.target = target
+        self.recoveries = 0
+        self._recovery = None
+        self._flips = []
+        self.unreachable_reason = ""
+        route = self._plan(t, xy)
+        if route is None:
+            self.route = None
+            self.status = "waiting"
+        else:
+            self._adopt(route, t)
+            self.status = "following"
+
+    def _no_route(self, t: float, xy, direct: Guide) -> Guide:
+        """No route (yet): the map alone has none -> unreachable; else wait for the layer to clear."""
+        if t - self._last_replan >= self.s.replan_period_s:
+            route = self._plan(t, xy)
+            if route is not None:
+                self._adopt(route, t)
+                self.status = "following"
+                return direct._replace(status=self.status)
+            if self._plan(t, xy, with_seen=False) is None and not self.marks:
+                return self._give_up("no route over the map")
+            if t - self._progress_t > self.s.stuck_s + self.s.wait_s:
+                return self._give_up("no route for %.0f s" % (t - self._progress_t))
+        self.status = "waiting"
+        return direct._replace(stop=True, status="waiting")
+
+    def _give_up(self, why: str) -> Guide:
+        self.status = "unreachable"
+        self.unreachable_reason = why
+        log.warning("target %s unreachable: %s", np.round(self.target, 2).tolist(), why)
+        return Guide(0.0, 0.0, None, True, "unreachable")
+
+    def _handle_blockage(self, t: float, xy, aim: int, remaining: float) -> None:
+        if not self._route_blocked(xy, aim):
+            self.blocked_since = None
+            if self.status in ("blocked", "waiting"):
+                self.status = "following"
+            return
+        if self.blocked_since is None:
+            self.blocked_since = t
+            log.info("route blocked at t=%.2f by something not in the map", t)
+        detour = self._plan(t, xy) if t - self._last_replan >= 0.25 else None
+        waited = t - self.blocked_since
+        if detour is not None and (detour.length <= remaining + self.s.detour_extra or waited >= self.s.wait_s):
+            log.info("detour taken after %.1f s: %.2f m instead of %.2f m", waited, detour.length, remaining)
+            self._adopt(detour, t)
+            self.status = "following"
+        else:
+            self.status = "waiting" if detour is not None else "blocked"
+            self._apply_layers(with_seen=False)  # sight over the map and the marks only
+
+    # --- stuck and recovery ------------------------------------------------------------------
+    def _stuck(self, t: float, remaining: float, w_mobile: float, yaw_cmd: float, d_goal: float) -> bool:
+        if abs(w_mobile) < 0.5 or d_goal < ARRIVED or self.status == "waiting":
+            self._progress_t = t  # the top level holds the platform, or it is arriving: not stuck
+            self._flips = []
+            return False
+        if remaining < self._best - self.s.progress_step:
+            self._best, self._progress_t = remaining, t
+            self._flips = []
+        sign = 1 if yaw_cmd > 0.2 else -1 if yaw_cmd < -0.2 else 0
+        if sign and sign != self._last_yaw_sign:
+            self._flips.append(t)
+            self._last_yaw_sign = sign
+        window = 0.5 * self.s.stuck_s
+        self._flips = [f for f in self._flips if f >= t - window]
+        oscillating = len(self._flips) >= self.s.oscillation_flips and t - self._progress_t >= window
+        return oscillating or t - self._progress_t >= self.s.stuck_s
+
+    def _start_recovery(self, t: float, xy, th: float) -> None:
+        self.recoveries += 1
+        self.recoveries_total += 1
+        ahead = xy + (robot.FOOTPRINT_RADIUS + 0.2) * np.array([math.cos(th), math.sin(th)])
+        self.marks.append((float(ahead[0]), float(ahead[1]), t))
+        log.warning("stuck at (%.2f, %.2f) at t=%.2f: recovery %d (place ahead marked blocked)",
+                    xy[0], xy[1], t, self.recoveries)
+        if self.recoveries > self.s.max_recoveries:
+            self._give_up(f"{self.recoveries - 1} recoveries without progress")
+            return
+        self.status = "recovering"
+        self._recovery = {"phase": "back", "t0": t, "from": xy.copy(), "back_to": self._backoff_point(xy)}
+
+    def _backoff_point(self, xy) -> np.ndarray | None:
+        """Where to back off to: the trail point backoff_m behind, if the map leaves room there."""
+        for px, py in reversed(self._trail[:-1]):
+            p = np.array([px, py])
+            if np.linalg.norm(p - xy) >= self.s.backoff_m:
+                clear = float(map_clearance(self.scenario, np.array([p[0]]), np.array([p[1]]))[0])
+                return p if clear >= robot.FOOTPRINT_RADIUS + 0.05 else None
+        return None
+
+    def _recover(self, t: float, xy, th: float, direct: Guide) -> Guide:
+        rec = self._recovery
+        if rec is None:  # gave up
+            return direct._replace(stop=True, status=self.status)
+        if rec["phase"] == "back":
+            back_to = rec["back_to"]
+            if back_to is not None and np.linalg.norm(xy - rec["from"]) < np.linalg.norm(back_to - rec["from"]) - 0.02 \
+                    and t - rec["t0"] < 2.0 * self.s.backoff_m / self.s.backoff_speed:
+                return direct._replace(motion=(-self.s.backoff_speed, 0.0), status="recovering")
+            route = self._plan(t, xy)
+            if route is None and self.marks:
+                # the marked place was the only way: forget it rather than give up on the target
+                self.marks.pop()
+                route = self._plan(t, xy)
+            if route is None:
+                self._recovery = None
+                self.route = None
+                self.status = "waiting"
+                return direct._replace(stop=True, status="waiting")
+            self._adopt(route, t)
+            rec.update(phase="rotate", t0=t)
+        aim = self._aim(xy)
+        wp = self.route.waypoints[aim]
+        err = (math.atan2(wp[1] - xy[1], wp[0] - xy[0]) - th + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(err) > self.s.rotate_tol and t - rec["t0"] < self.s.rotate_max_s:
+            return direct._replace(motion=(0.0, math.copysign(min(1.0, 2.0 * abs(err)), err)), status="recovering")
+        self._recovery = None
+        self.status = "following"
+        self._progress_t = t
+        self._best = self._remaining(xy, aim)
+        return Guide(math.atan2(wp[1] - xy[1], wp[0] - xy[0]), self._best, None, False, self.status)
+
+    # --- output ---------------------------------------------------------------------------------
+    def message(self) -> dict:
+        """The ``plan/route`` payload."""
+        wp = self.route.waypoints if self.route is not None else np.zeros((0, 2))
+        target = self.target if self.target is not None else None
+        return {
+            "status": self.status,
+            "waypoints": wp.reshape(-1).tolist(),
+            "next": int(min(self.index + 1, len(wp) - 1)) if len(wp) else -1,
+            "length": float(self.route.length) if self.route is not None else 0.0,
+            "target": None if target is None else [float(target[0]), float(target[1])],
+            "recoveries": int(self.recoveries_total),
+            "replans": int(self.replans),
+            "n_unmapped": int(len(self.seen)),
+            "reason": self.unreachable_reason,
+        }
+
+
+def guided_step(follower: RouteFollower | None, state, inputs, dt: float, settings, rng, t: float):
+    """``control_step`` with the route layer's guide (the paper's straight target when follower is None)."""
+    from services.platform_control.step import _gate, control_step  # step.py does not know this layer
+
+    guide = None
+    if follower is not None and _gate(inputs) is None:
+        pose, plan = inputs.pose, inputs.plan
+        guide = follower.update(t, (pose["x"], pose["y"], pose["theta"]), plan.get("platform_target"), inputs.scan,
+                                float(inputs.weights["w_mobile"]), state.yaw_out)
+    return control_step(state, inputs, dt, settings, rng, guide=guide)
