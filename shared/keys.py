@@ -25,6 +25,7 @@ POSE = "state/pose"
 MARKER = "perception/marker"
 WEIGHTS = "coord/weights"
 PLAN = "coord/plan"
+ROUTE = "plan/route"  # the route layer's route to the platform target (platform control)
 
 # --- commands ---------------------------------------------------------------------------
 CMD_WHEELS = "cmd/wheels"
@@ -66,6 +67,7 @@ PUBLISHER: dict[str, str] = {
     MARKER: proc.PERCEPTION,
     WEIGHTS: proc.COORDINATOR,
     PLAN: proc.COORDINATOR,
+    ROUTE: proc.PLATFORM_CONTROL,
     CMD_WHEELS: proc.PLATFORM_CONTROL,
     CMD_ARM: proc.ARM_CONTROL,
     CMD_GRIPPER: proc.COORDINATOR,

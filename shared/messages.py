@@ -116,6 +116,16 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         # one map per task: pick, picked, placed, failed, retries
         "tasks": F("any", optional=True),
     },
+    keys.ROUTE: {
+        "status": F("str"),
+        "waypoints": F("array", (-1,), lo=-BIG, hi=BIG),  # x0, y0, x1, y1, ...: start to target
+        "next": F("int", lo=-1),
+        "length": F("float", lo=0.0, hi=BIG),
+        "target": F("array", (2,), lo=-BIG, hi=BIG, nullable=True),
+        "recoveries": F("int", lo=0),
+        "replans": F("int", lo=0),
+        "reason": F("str", optional=True),
+    },
     keys.CMD_WHEELS: {
         "u_left": F("float", lo=-SPEED, hi=SPEED),
         "u_right": F("float", lo=-SPEED, hi=SPEED),

@@ -20,7 +20,7 @@ CONTROLLERS = (LOCALIZATION, PERCEPTION, PLATFORM_CONTROL, ARM_CONTROL, COORDINA
 SUPERVISED = (SIM, LOCALIZATION, PERCEPTION, PLATFORM_CONTROL, ARM_CONTROL)
 # The processes that read the scenario (each is handed the run's one validated file;
 # each class says so with ``needs_scenario``, and a test checks the two agree).
-SCENARIO_READERS = (SIM, LOCALIZATION, PERCEPTION, ARM_CONTROL, COORDINATOR)
+SCENARIO_READERS = (SIM, LOCALIZATION, PERCEPTION, PLATFORM_CONTROL, ARM_CONTROL, COORDINATOR)
 # Hardware bridges: they replace the simulator on the real robot.
 BRIDGES = ("segway_rmp", "sick_lms", "kuka_fri", "camera", "schunk_pg70")
 

@@ -52,6 +52,7 @@ log = logging.getLogger("mobman.platform_control.route")
 
 UNMAPPED = 0.15  # m: a laser point this far from the map is something the map does not hold
 ARRIVED = 0.3  # m from the goal: no stuck detection in the final approach (the top level stops there)
+WAYPOINT_REACHED = 0.35  # m: an intermediate waypoint this close counts as passed
 STATUSES = ("idle", "following", "blocked", "waiting", "recovering", "unreachable")
 
 
@@ -178,6 +179,8 @@ class RouteFollower:
     def _aim(self, xy) -> int:
         """Index of the farthest waypoint after ``index`` in sight from xy (the next one if none)."""
         wp = self.route.waypoints
+        while self.index + 2 < len(wp) and np.linalg.norm(wp[self.index + 1] - xy) < WAYPOINT_REACHED:
+            self.index += 1  # at a waypoint: its direction means nothing any more
         k = self.index + 1
         while k + 1 < len(wp) and self._in_sight(xy, k + 1):
             k += 1
@@ -245,7 +248,9 @@ class RouteFollower:
         wp = self.route.waypoints[aim]
         if aim == len(self.route.waypoints) - 1:
             return direct._replace(status=self.status)  # the final approach: the paper's target
-        return Guide(math.atan2(wp[1] - y, wp[0] - x), remaining, None, False, self.status)
+        # d_tar: the distance to the waypoint aimed at, so Eq. 18's "on the way" is this leg (the
+        # route turns after it) and the target leads while the leg is free
+        return Guide(math.atan2(wp[1] - y, wp[0] - x), float(np.linalg.norm(wp - xy)), None, False, self.status)
 
     def _new_target(self, t: float, xy, target) -> None:
         self.target = target

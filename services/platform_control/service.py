@@ -1,13 +1,15 @@
 """Platform control service shell: wires ``control_step`` to the runtime.
 
 Inputs: ``state/pose``, ``sensor/scan``, ``coord/plan``, ``coord/weights``.
-Outputs: ``cmd/wheels`` every tick (zeros while stopped), ``telemetry/platform_control/state``.
+Outputs: ``cmd/wheels`` every tick (zeros while stopped), ``telemetry/platform_control/state``,
+and with the route layer on (``--route on``, the default) ``plan/route`` (route.py).
 """
 
 from __future__ import annotations
 
 import math
 
+from services.platform_control.route import RouteFollower, guided_step
 from services.platform_control.step import (
     INPUT_KEYS,
     ControlSettings,
@@ -15,7 +17,7 @@ from services.platform_control.step import (
     control_step,
     initial_state,
 )
-from shared import keys
+from shared import keys, processes
 from shared.exceptions import SettingsError
 from shared.runtime import Input, Service, StepContext
 
@@ -23,7 +25,8 @@ from shared.runtime import Input, Service, StepContext
 class PlatformControl(Service):
     """mobman platform control: heading/speed dynamics (Eq. 8–21), wheels (Eq. 9–12), Eq. 1."""
 
-    name = "platform_control"
+    name = processes.PLATFORM_CONTROL
+    needs_scenario = True  # its walls and static obstacles are the route layer's map
     inputs = {key: Input() for key in INPUT_KEYS}
 
     @classmethod
@@ -32,6 +35,9 @@ class PlatformControl(Service):
                             help="realtime: s after which an input is stale (default: 3 control periods)")
         parser.add_argument("--sector-deg", type=float, default=5.0,
                             help="scan beams grouped per obstacle, degrees (default 5)")
+        parser.add_argument("--route", choices=("on", "off"), default="on",
+                            help="on: the route layer points the heading attractor along a planned route "
+                                 "(default); off: the paper's straight target direction (Eq. 13) alone")
 
     def __init__(self, settings):
         super().__init__(settings)
@@ -46,16 +52,25 @@ class PlatformControl(Service):
         self.control = ControlSettings(sector_width=math.radians(sector))
         self.state = initial_state()
         self.modes: dict[str, int] = {}
+        self.router = None
+        if getattr(args, "route", "on") == "on":
+            if settings.scenario is None:
+                raise SettingsError("--route on needs the map: the run's scenario (--scenario)")
+            self.router = RouteFollower(settings.scenario)
 
     def _tick_inputs(self, ctx: StepContext) -> TickInputs:
         return TickInputs(ctx.inputs[keys.POSE], ctx.inputs[keys.SCAN], ctx.inputs[keys.PLAN],
                           ctx.inputs[keys.WEIGHTS], tuple(ctx.stale()))
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
-        result = control_step(self.state, self._tick_inputs(ctx), ctx.dt, self.control, ctx.rng)
+        result = guided_step(self.router, self.state, self._tick_inputs(ctx), ctx.dt, self.control, ctx.rng,
+                             ctx.stamp)
         self.state = result.state
         self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
-        return {keys.CMD_WHEELS: result.wheels, keys.telemetry("platform_control", "state"): result.telemetry}
+        out = {keys.CMD_WHEELS: result.wheels, keys.telemetry("platform_control", "state"): result.telemetry}
+        if self.router is not None:
+            out[keys.ROUTE] = self.router.message()
+        return out
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         # step raised (a bug): ramp down as for a stale input
@@ -65,4 +80,8 @@ class PlatformControl(Service):
         return {keys.CMD_WHEELS: result.wheels}
 
     def health_extra(self) -> dict:
-        return {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out}
+        extra = {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out}
+        if self.router is not None:
+            extra.update(route_status=self.router.status, recoveries=self.router.recoveries_total,
+                         replans=self.router.replans)
+        return extra

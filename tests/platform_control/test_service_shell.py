@@ -10,15 +10,16 @@ from services.platform_control.service import PlatformControl
 from shared.bus import BusSettings
 from shared.exceptions import SettingsError
 from shared.runtime import Settings, StepContext
+from shared.scenario import DEFAULT_SCENARIO, load_scenario
 
 KEYS = ("state/pose", "sensor/scan", "coord/plan", "coord/weights")
 
 
-def settings(**args):
-    ns = argparse.Namespace(max_age=None, sector_deg=5.0)
+def settings(scenario=None, **args):
+    ns = argparse.Namespace(max_age=None, sector_deg=5.0, route="off" if scenario is None else "on")
     for k, v in args.items():
         setattr(ns, k, v)
-    return Settings(name="platform_control", bus=BusSettings(robot="t"), args=ns)
+    return Settings(name="platform_control", bus=BusSettings(robot="t"), args=ns, scenario=scenario)
 
 
 def ctx(inputs, fresh, tick=0):
@@ -56,3 +57,21 @@ def test_step_publishes_wheels_and_telemetry_and_counts_modes():
     assert svc.health_extra()["modes"] == {"stale": 1, "run": 39}
     stop = svc.safe_outputs(ctx(good_inputs(), KEYS, 40))["cmd/wheels"]
     assert 0.0 < stop["u_left"] < out["cmd/wheels"]["u_left"]  # one ramp step down, not a cut
+
+
+def test_the_route_layer_needs_a_map():
+    with pytest.raises(SettingsError):
+        PlatformControl(settings(route="on"))
+
+
+def test_with_the_route_layer_the_step_publishes_the_route():
+    svc = PlatformControl(settings(scenario=load_scenario(DEFAULT_SCENARIO)))
+    inputs = good_inputs()
+    inputs["state/pose"] = {"x": 1.0, "y": 3.0, "theta": 0.0}
+    inputs["coord/plan"]["platform_target"] = np.array([6.2, 1.5])  # beyond the table: not straight
+    out = svc.step(ctx(inputs, KEYS, 1))
+    route = out["plan/route"]
+    assert route["status"] == "following" and route["target"] == [6.2, 1.5]
+    wp = np.asarray(route["waypoints"]).reshape(-1, 2)
+    assert len(wp) >= 3 and np.allclose(wp[0], [1.0, 3.0]) and np.allclose(wp[-1], [6.2, 1.5])
+    assert svc.health_extra()["route_status"] == "following"
