@@ -12,12 +12,14 @@ Per tick (``RouteFollower.update``):
 
 * **Plan** when the target changes (A* + line-of-sight smoothing; ``no_route`` when none).
 * **Occupancy layer**: laser points farther than UNMAPPED from every wall and obstacle of the
-  map (a box missing from the map, a person) are remembered for ``obstacle_life_s``. When one
+  map (a box missing from the map, a person) are remembered for ``obstacle_life_s``, or until
+  a beam of a later scan passes through the place (a person who walked on). When one
   of them lies on the remaining route (within the inflation), the route is *blocked*: a
   replanned route that avoids them and is at most ``detour_extra`` longer is taken at once;
   a longer detour only after the blockage has lasted ``wait_s`` (a person in a doorway walks
-  on; waiting is cheaper than a long detour). The reactive layer and the braking guard stop
-  the platform in front of the blockage meanwhile.
+  on; waiting is cheaper than a long detour). With no way round, the route is kept: the
+  reactive layer and the braking guard stop the platform in front of the blockage, and after
+  ``giveup_s`` the target is unreachable.
 * **Stuck detection**: no progress of ``progress_step`` along the route (remaining route
   length) for ``stuck_s`` while the top level lets the platform move (|w_mobile| > 0.5), or the
   heading oscillating (``oscillation_flips`` sign changes of the commanded yaw rate within
@@ -61,8 +63,9 @@ class RouteSettings:
     """The route layer's parameters (docs/platform_control.md, "Route layer")."""
 
     margin: float = MARGIN  # m beyond the footprint the route keeps from the map
-    obstacle_life_s: float = 3.0  # s an unmapped laser point stays in the occupancy layer
+    obstacle_life_s: float = 20.0  # s an unmapped laser point stays (unless a later beam sees through it)
     wait_s: float = 6.0  # s to wait for a blockage to clear before a long detour
+    giveup_s: float = 30.0  # s blocked with no way round: unreachable
     detour_extra: float = 2.0  # m: a detour at most this much longer is taken without waiting
     stuck_s: float = 10.0  # s without progress_step along the route: stuck
     progress_step: float = 0.25  # m
@@ -104,7 +107,8 @@ class RouteFollower:
         self.route: Route | None = None
         self.index = 0  # the route's waypoint last aimed at
         self.status = "idle"
-        self.seen = np.zeros((0, 3))  # unmapped laser points: x, y, time seen
+        self.seen_at = np.full(self.grid.shape, -np.inf)  # the occupancy layer: when each cell was last hit
+        self.seen = np.zeros((0, 2))  # centres of the cells in the layer now
         self.marks: list[tuple[float, float, float]] = []  # x, y, time marked by a recovery
         self.recoveries = 0  # per target
         self.recoveries_total = 0
@@ -121,27 +125,44 @@ class RouteFollower:
 
     # --- layers ------------------------------------------------------------------
     def _observe(self, t: float, pose, scan: dict) -> None:
-        """Put this scan's unmapped points into the occupancy layer; forget old ones."""
+        """Put this scan's unmapped points into the occupancy layer; forget the old ones, and the
+        ones this scan sees through (a beam that ends beyond a remembered point: it is gone)."""
         ranges = np.asarray(scan["ranges"], dtype=float)
+        a0, da = float(scan["angle_min"]), float(scan["angle_increment"])
         hit = ranges < float(scan["range_max"]) - 1e-6
-        px, py = scan_points(ranges, float(scan["angle_min"]), float(scan["angle_increment"]))
+        px, py = scan_points(ranges, a0, da)
         x, y, th = pose
         c, si = math.cos(th), math.sin(th)
         wx, wy = x + c * px[hit] - si * py[hit], y + si * px[hit] + c * py[hit]
         unmapped = map_clearance(self.scenario, wx, wy) > UNMAPPED
-        fresh = np.column_stack([wx[unmapped], wy[unmapped], np.full(int(unmapped.sum()), t)])
-        keep = self.seen[:, 2] >= t - self.s.obstacle_life_s
-        self.seen = np.vstack([self.seen[keep], fresh])[-3000:]
+        grid = self.grid
+        occupied = np.argwhere(self.seen_at >= t - self.s.obstacle_life_s)
+        if len(occupied):
+            # each remembered cell seen from the laser: gone when its beam now reaches farther
+            lx = x + c * robot.LASER_MOUNT[0] - si * robot.LASER_MOUNT[1]
+            ly = y + si * robot.LASER_MOUNT[0] + c * robot.LASER_MOUNT[1]
+            centres = grid.origin + grid.resolution * occupied
+            dx, dy = centres[:, 0] - lx, centres[:, 1] - ly
+            r = np.hypot(dx, dy)
+            beam = np.rint(((np.arctan2(dy, dx) - th + math.pi) % (2 * math.pi) - math.pi - a0) / da).astype(int)
+            inside = (beam >= 0) & (beam < len(ranges))
+            through = np.zeros(len(occupied), bool)
+            through[inside] = ranges[beam[inside]] > r[inside] + 0.2
+            gone = occupied[through]
+            self.seen_at[gone[:, 0], gone[:, 1]] = -np.inf
+        ij = np.rint((np.column_stack([wx[unmapped], wy[unmapped]]) - grid.origin) / grid.resolution).astype(int)
+        nx, ny = grid.shape
+        ij = ij[(ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)]
+        self.seen_at[ij[:, 0], ij[:, 1]] = t
+        self.seen = grid.origin + grid.resolution * np.argwhere(self.seen_at >= t - self.s.obstacle_life_s)
         self.marks = [m for m in self.marks if m[2] >= t - self.s.mark_life_s]
 
     def _apply_layers(self, with_seen: bool) -> None:
         blocked = np.zeros(self.grid.shape, bool)
         infl = self.grid.inflation
         pts = [(m[0], m[1], self.s.mark_radius + infl) for m in self.marks]
-        if with_seen and len(self.seen):
-            # one disc per occupied cell is enough
-            cells = np.unique(np.rint((self.seen[:, :2] - self.grid.origin) / self.grid.resolution).astype(int), axis=0)
-            pts += [(*self.grid.centre(c), infl) for c in cells]
+        if with_seen:
+            pts += [(float(cx), float(cy), infl) for cx, cy in self.seen]
         for x, y, r in pts:
             blocked |= self.grid.block_disc((x, y), r)
         self.grid.blocked = blocked
@@ -195,7 +216,7 @@ class RouteFollower:
         if not len(self.seen):
             return False
         legs = np.vstack([xy, self.route.waypoints[aim:]])
-        p = self.seen[:, :2]
+        p = self.seen
         best = np.full(len(p), np.inf)
         for a, b in zip(legs[:-1], legs[1:]):
             ab = b - a
@@ -223,7 +244,7 @@ class RouteFollower:
         if self.status == "unreachable":
             return direct._replace(stop=True)
         if self.route is None:
-            return self._no_route(t, xy, direct)
+            return direct._replace(stop=True, status=self.status)
         if self._recovery is not None:
             return self._recover(t, xy, th, direct)
 
@@ -258,36 +279,37 @@ class RouteFollower:
         self._recovery = None
         self._flips = []
         self.unreachable_reason = ""
-        route = self._plan(t, xy)
+        self.status = "following"
+        route = self._plan_any(t, xy)
         if route is None:
             self.route = None
-            self.status = "waiting"
+            self._give_up("no route over the map")
         else:
             self._adopt(route, t)
-            self.status = "following"
 
-    def _no_route(self, t: float, xy, direct: Guide) -> Guide:
-        """No route (yet): the map alone has none -> unreachable; else wait for the layer to clear."""
-        if t - self._last_replan >= self.s.replan_period_s:
-            route = self._plan(t, xy)
-            if route is not None:
-                self._adopt(route, t)
-                self.status = "following"
-                return direct._replace(status=self.status)
-            if self._plan(t, xy, with_seen=False) is None and not self.marks:
-                return self._give_up("no route over the map")
-            if t - self._progress_t > self.s.stuck_s + self.s.wait_s:
-                return self._give_up("no route for %.0f s" % (t - self._progress_t))
-        self.status = "waiting"
-        return direct._replace(stop=True, status="waiting")
+    def _plan_any(self, t: float, xy) -> Route | None:
+        """A route avoiding the occupancy layer; else one over the map and the recovery marks
+        (the blockage is waited for); else over the map alone (the marks are forgotten: they
+        were the only way). None when the map itself has no way."""
+        route = self._plan(t, xy)
+        if route is None:
+            route = self._plan(t, xy, with_seen=False)
+        if route is None and self.marks:
+            self.marks = []
+            route = self._plan(t, xy, with_seen=False)
+        return route
 
     def _give_up(self, why: str) -> Guide:
         self.status = "unreachable"
         self.unreachable_reason = why
+        self._recovery = None
         log.warning("target %s unreachable: %s", np.round(self.target, 2).tolist(), why)
         return Guide(0.0, 0.0, None, True, "unreachable")
 
     def _handle_blockage(self, t: float, xy, aim: int, remaining: float) -> None:
+        """Something not in the map on the route: take a short detour now, a long one after
+        wait_s; with no way round keep the route (the reactive layer stops in front of the
+        blockage) and give up after giveup_s."""
         if not self._route_blocked(xy, aim):
             self.blocked_since = None
             if self.status in ("blocked", "waiting"):
@@ -296,19 +318,22 @@ class RouteFollower:
         if self.blocked_since is None:
             self.blocked_since = t
             log.info("route blocked at t=%.2f by something not in the map", t)
-        detour = self._plan(t, xy) if t - self._last_replan >= 0.25 else None
         waited = t - self.blocked_since
-        if detour is not None and (detour.length <= remaining + self.s.detour_extra or waited >= self.s.wait_s):
-            log.info("detour taken after %.1f s: %.2f m instead of %.2f m", waited, detour.length, remaining)
-            self._adopt(detour, t)
-            self.status = "following"
-        else:
+        if t - self._last_replan >= 0.5:
+            detour = self._plan(t, xy)
+            if detour is not None and (detour.length <= remaining + self.s.detour_extra or waited >= self.s.wait_s):
+                log.info("detour taken after %.1f s: %.2f m instead of %.2f m", waited, detour.length, remaining)
+                self._adopt(detour, t)
+                self.status = "following"
+                return
             self.status = "waiting" if detour is not None else "blocked"
             self._apply_layers(with_seen=False)  # sight over the map and the marks only
+        if self.status == "blocked" and waited >= self.s.giveup_s:
+            self._give_up(f"blocked for {waited:.0f} s by something not in the map, no way round")
 
     # --- stuck and recovery ------------------------------------------------------------------
     def _stuck(self, t: float, remaining: float, w_mobile: float, yaw_cmd: float, d_goal: float) -> bool:
-        if abs(w_mobile) < 0.5 or d_goal < ARRIVED or self.status == "waiting":
+        if abs(w_mobile) < 0.5 or d_goal < ARRIVED or self.status in ("waiting", "blocked"):
             self._progress_t = t  # the top level holds the platform, or it is arriving: not stuck
             self._flips = []
             return False
@@ -355,16 +380,10 @@ class RouteFollower:
             if back_to is not None and np.linalg.norm(xy - rec["from"]) < np.linalg.norm(back_to - rec["from"]) - 0.02 \
                     and t - rec["t0"] < 2.0 * self.s.backoff_m / self.s.backoff_speed:
                 return direct._replace(motion=(-self.s.backoff_speed, 0.0), status="recovering")
-            route = self._plan(t, xy)
-            if route is None and self.marks:
-                # the marked place was the only way: forget it rather than give up on the target
-                self.marks.pop()
-                route = self._plan(t, xy)
+            route = self._plan_any(t, xy)
             if route is None:
-                self._recovery = None
                 self.route = None
-                self.status = "waiting"
-                return direct._replace(stop=True, status="waiting")
+                return self._give_up("no route over the map")
             self._adopt(route, t)
             rec.update(phase="rotate", t0=t)
         aim = self._aim(xy)
