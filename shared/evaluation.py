@@ -52,13 +52,20 @@ class RunRecorder:
     started_wall: float = field(default_factory=time.monotonic)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
-    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS,)
+    # the route layer's routes (plan/route), each distinct one once, in order; its last message
+    routes: list[np.ndarray] = field(default_factory=list)
+    last_route: dict | None = None
+
+    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE)
 
     def on_message(self, key: str, msg: dict) -> None:
         """Bus callback: store only (it runs on a zenoh thread)."""
         with self._lock:
             if key == keys.TRUTH_EVENTS:
                 self.events.append(msg)
+                return
+            if key == keys.ROUTE:
+                self._on_route(msg)
                 return
             tick = msg.get("tick")
             if tick is None:
@@ -78,6 +85,13 @@ class RunRecorder:
                 row["_arm_clearance"] = float(msg.get("arm_clearance", math.inf))
             elif key == keys.PLAN:
                 self.last_plan = msg
+
+    def _on_route(self, msg: dict) -> None:
+        self.last_route = msg
+        wp = np.asarray(msg.get("waypoints", []), dtype=float).reshape(-1, 2)
+        if len(wp) >= 2 and (not self.routes or self.routes[-1].shape != wp.shape
+                             or not np.allclose(self.routes[-1], wp)):
+            self.routes.append(wp)
 
     # -- results -------------------------------------------------------------
     def timeline(self) -> list[dict]:
@@ -157,12 +171,22 @@ class RunRecorder:
                 "omega_radps": _finite_or_none(truth.get("omega")),
                 "max_abs_qd_radps": round(float(np.max(np.abs(truth.get("qd", np.zeros(7))))), 4) if truth else None,
             },
+            "route": self._route_metrics(),
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
                 "joint_limit_violations": int(counters.get("arm_position_clips", 0) + counters.get("arm_velocity_clips", 0)),
                 "sim_counters": counters,
             },
         }
+
+    def _route_metrics(self) -> dict | None:
+        """The route layer's figures (None with ``--route off``: no plan/route was heard)."""
+        last = self.last_route
+        if last is None:
+            return None
+        return {"routes_planned": len(self.routes), "replans": int(last.get("replans", 0)),
+                "recoveries": int(last.get("recoveries", 0)), "final_status": str(last.get("status", "")),
+                "unreachable_reason": str(last.get("reason", ""))}
 
     def write(self, out: Path, wall_time_s: float, ended_by: str) -> dict:
         from shared import figures
@@ -180,7 +204,7 @@ class RunRecorder:
             figures.plot_weights(clean, out / "weights.png")
             picks = [self.scenario.object(t.pick).position[:2] for t in self.scenario.tasks]
             places = [t.place[:2] for t in self.scenario.tasks]
-            figures.plot_trajectory(self.scenario, clean, picks, places, out / "trajectory.png")
+            figures.plot_trajectory(self.scenario, clean, picks, places, out / "trajectory.png", routes=self.routes)
         # metrics.json last, and atomically: whoever sees it can rely on every other output
         tmp = out / ".metrics.json.tmp"
         tmp.write_text(json.dumps(metrics, indent=2) + "\n")

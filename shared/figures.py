@@ -223,8 +223,10 @@ def _draw_map(ax, scenario) -> None:
         ax.plot(wp[:, 0], wp[:, 1], color="tab:purple", linestyle=":", linewidth=1.2)
 
 
-def plot_trajectory(scenario, rows: Sequence[dict], picks: Sequence, places: Sequence, path: str | Path) -> Path:
-    """Draw the map (walls, obstacles, movers' routes), the true and estimated paths, picks and places.
+def plot_trajectory(scenario, rows: Sequence[dict], picks: Sequence, places: Sequence, path: str | Path,
+                    routes: Sequence = ()) -> Path:
+    """Draw the map (walls, obstacles, movers' routes), the true and estimated paths, picks and places,
+    and the route layer's planned routes (``routes``: (K, 2) waypoint arrays, from ``plan/route``).
 
     scenario: a ``shared.scenario.Scenario`` (walls, obstacles, movers are read).
     rows: timeline rows with ``true_x``, ``true_y``; ``est_x``, ``est_y`` may be empty
@@ -247,6 +249,10 @@ def plot_trajectory(scenario, rows: Sequence[dict], picks: Sequence, places: Seq
     _draw_map(ax, scenario)
     ax.plot(true_xy[:, 0], true_xy[:, 1], color="tab:blue", linewidth=1.8, label="true path")
     ax.plot(est_xy[:, 0], est_xy[:, 1], color="tab:orange", linewidth=1.2, linestyle="--", label="estimated path")
+    for i, wp in enumerate(routes):
+        wp = _points(wp, "routes")
+        ax.plot(wp[:, 0], wp[:, 1], color="tab:green", linewidth=1.0, linestyle=":", marker=".", markersize=4,
+                alpha=0.8, label="planned routes" if i == 0 else None)
     ax.plot(true_xy[0, 0], true_xy[0, 1], marker="o", color="tab:blue", markersize=7, linestyle="none", label="start")
     if len(pick_xy):
         ax.plot(pick_xy[:, 0], pick_xy[:, 1], marker="^", color="tab:green", markersize=10, linestyle="none", label="pick")
