@@ -70,6 +70,8 @@ class Observation(NamedTuple):
     marker_visible: bool
     marker_aligned: bool
     w_acquisition: float
+    # plan/route (platform control's route layer): the platform target it cannot reach, or None
+    unreachable_target: np.ndarray | None = None
 
 
 class Plan(NamedTuple):
@@ -179,8 +181,19 @@ class Mission:
             self._enter("approach", obs.t)
         if obs.marker_visible:
             self._marker_seen_at = obs.t
+        if self._target_unreachable(obs):
+            self.records[self.task].failed = "unreachable"
+            self._close = False
+            self._next_task(obs)
+            return self.plan()
         getattr(self, f"_phase_{self.phase}")(obs)
         return self.plan()
+
+    def _target_unreachable(self, obs: Observation) -> bool:
+        """The route layer says the current platform target cannot be reached: the task ends."""
+        target = self.plan().platform_target
+        return (obs.unreachable_target is not None and target is not None and self.phase != "done"
+                and float(np.linalg.norm(np.asarray(obs.unreachable_target)[:2] - target[:2])) < 0.05)
 
     def plan(self) -> Plan:
         if self.phase == "done":

@@ -35,6 +35,13 @@ def marker_aligned(marker: dict | None) -> bool:
     return bool(marker is not None and marker.get("visible") and marker.get("aligned", False))
 
 
+def _unreachable_target(route: dict | None) -> np.ndarray | None:
+    """The target plan/route reports unreachable, or None."""
+    if route is None or route.get("status") != "unreachable" or route.get("target") is None:
+        return None
+    return np.asarray(route["target"], dtype=float)
+
+
 class Coordinator(Service):
     """Upper-level competitive dynamics (Eq. 3-7), task sequencing and the safety supervisor."""
 
@@ -45,7 +52,11 @@ class Coordinator(Service):
         keys.JOINTS: Input(),
         keys.GRIPPER: Input(),
         keys.MARKER: Input(),
+        # the route layer's verdict; a tick late (it follows coord/plan), not required: absent
+        # with platform control's --route off
+        keys.ROUTE: Input(lag=1, required=False),
     }
+    OPTIONAL = (keys.ROUTE,)  # never a reason to stop
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -69,7 +80,7 @@ class Coordinator(Service):
         missing = [s for s in self.watched if s not in ctx.alive]
         if missing:
             return "not alive: " + ",".join(missing)
-        stale = ctx.stale()
+        stale = [k for k in ctx.stale() if k not in self.OPTIONAL]
         if stale:
             return "stale: " + ",".join(stale)
         return None
@@ -104,7 +115,7 @@ class Coordinator(Service):
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
         reason = self._stop_reason(ctx)
-        pose_msg, joints, gripper, marker = (ctx.inputs[k] for k in self.inputs)
+        pose_msg, joints, gripper, marker = (ctx.inputs[k] for k in (keys.POSE, keys.JOINTS, keys.GRIPPER, keys.MARKER))
         if reason is not None or any(m is None for m in (pose_msg, joints, gripper, marker)):
             self.stopped_ticks += 1
             self.stop_reason = reason or "waiting for inputs"
@@ -128,6 +139,7 @@ class Coordinator(Service):
             marker_visible=bool(marker["visible"]),
             marker_aligned=aligned,
             w_acquisition=float(self.w[ACQUISITION]),
+            unreachable_target=_unreachable_target(ctx.inputs[keys.ROUTE] if ctx.fresh(keys.ROUTE) else None),
         )
         plan = self.mission.update(obs)
         self.last_plan = plan

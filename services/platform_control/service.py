@@ -67,9 +67,9 @@ class PlatformControl(Service):
                              ctx.stamp)
         self.state = result.state
         self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
-        out = {keys.CMD_WHEELS: result.wheels, keys.telemetry("platform_control", "state"): result.telemetry}
-        if self.router is not None:
-            out[keys.ROUTE] = self.router.message()
+        # plan/route first: it is on its way before the wheels let the simulator step
+        out = {keys.ROUTE: self.router.message()} if self.router is not None else {}
+        out.update({keys.CMD_WHEELS: result.wheels, keys.telemetry("platform_control", "state"): result.telemetry})
         return out
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
