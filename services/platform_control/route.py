@@ -10,7 +10,7 @@ avoid what the laser sees.
 
 Per tick (``RouteFollower.update``):
 
-* **Plan** when the target changes (A* + line-of-sight smoothing; ``no_route`` when none).
+* **Plan** when the target changes (shortest grid path + line-of-sight smoothing; unreachable when the map has none).
 * **Occupancy layer**: laser points farther than UNMAPPED from every wall and obstacle of the
   map (a box missing from the map, a person) are remembered for ``obstacle_life_s``, or until
   a beam of a later scan passes through the place (a person who walked on). When one

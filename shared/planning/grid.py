@@ -60,6 +60,7 @@ class GridMap:
     clearance: np.ndarray
     inflation: float
     blocked: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    cache: dict = field(default_factory=dict, repr=False, compare=False)  # the search's graph of the map
 
     def __post_init__(self):
         if self.blocked.shape != self.clearance.shape:

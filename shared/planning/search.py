@@ -1,4 +1,9 @@
-"""A* over a ``GridMap`` and line-of-sight smoothing of the cell path into waypoints.
+"""Shortest paths over a ``GridMap`` and line-of-sight smoothing of the cell path into waypoints.
+
+The search is Dijkstra over the 8-connected free cells (``scipy.sparse.csgraph``, in C: a
+room-sized grid of 40 000 cells takes milliseconds, where a Python A* took 0.1 s and more
+on a loaded machine); one search gives the cost to every cell, which also serves
+``travel_distances`` (choosing among goals).
 
 Cost of a step: its length times (1 + CLEARANCE_WEIGHT * tightness), tightness in [0, 1]
 growing as the cell's clearance falls from PREFERRED_EXTRA beyond the inflation to the
@@ -11,11 +16,12 @@ COMFORT_EXTRA beyond the inflation), so legs do not hug the corners they round.
 
 from __future__ import annotations
 
-import heapq
 import math
 from typing import NamedTuple
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from shared.planning.grid import GridMap
 
@@ -115,40 +121,57 @@ def smooth_path(grid: GridMap, points: np.ndarray, free: np.ndarray | None = Non
     return np.array(out, dtype=float)
 
 
-def _astar(free: np.ndarray, cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
+def _graph(free: np.ndarray, cost: np.ndarray) -> csr_matrix:
+    """The 8-connected graph of the free cells (node = i * ny + j), edge weight = step length
+    [cells] times the mean cost of its two cells; no diagonal squeezes between blocked cells."""
     nx, ny = free.shape
-    g = np.full(free.shape, np.inf)
-    parent = -np.ones(free.shape + (2,), dtype=np.int64)
-    g[start] = 0.0
-    gx, gy = goal
-    heap = [(math.hypot(start[0] - gx, start[1] - gy), 0.0, start)]
-    closed = np.zeros(free.shape, bool)
-    while heap:
-        _, gc, (i, j) = heapq.heappop(heap)
-        if closed[i, j]:
-            continue
-        if (i, j) == goal:
-            break
-        closed[i, j] = True
-        for di, dj in _STEPS:
-            a, b = i + di, j + dj
-            if not (0 <= a < nx and 0 <= b < ny) or closed[a, b] or not free[a, b]:
-                continue
-            if di and dj and not (free[i + di, j] and free[i, j + dj]):
-                continue  # no diagonal squeeze between two blocked cells
-            step = math.hypot(di, dj) * 0.5 * (cost[i, j] + cost[a, b])
-            ng = gc + step
-            if ng < g[a, b]:
-                g[a, b] = ng
-                parent[a, b] = (i, j)
-                heapq.heappush(heap, (ng + math.hypot(a - gx, b - gy), ng, (a, b)))
-    if not math.isfinite(g[goal]):
-        raise NoRoute("no free way to the goal")
-    path = [goal]
-    while path[-1] != start:
-        p = parent[path[-1]]
-        path.append((int(p[0]), int(p[1])))
-    return path[::-1]
+    rows, cols, weights = [], [], []
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    for di, dj in _STEPS:
+        i0, i1 = max(0, -di), nx - max(0, di)
+        j0, j1 = max(0, -dj), ny - max(0, dj)
+        a = (slice(i0, i1), slice(j0, j1))
+        b = (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
+        ok = free[a] & free[b]
+        if di and dj:
+            ok &= free[slice(i0 + di, i1 + di), slice(j0, j1)] & free[slice(i0, i1), slice(j0 + dj, j1 + dj)]
+        rows.append(idx[a][ok])
+        cols.append(idx[b][ok])
+        weights.append(math.hypot(di, dj) * 0.5 * (cost[a][ok] + cost[b][ok]))
+    return csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
+
+
+_BLOCKED_FACTOR = 1e9  # an edge into a blocked cell costs this many times more: never on a found route
+
+
+def _search(grid: GridMap, free: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(cost [cells], predecessor) of every node from the start node; inf where no way leads.
+
+    The graph of the map's free cells is built once per grid; the blocked layer only scales the
+    weights of the edges into blocked cells (rebuilding the graph per search costs ten times more).
+    """
+    ny = free.shape[1]
+    key = (id(grid.clearance), grid.inflation)
+    if grid.cache.get("key") != key:
+        map_free = grid.clearance >= grid.inflation
+        grid.cache.update(key=key, graph=_graph(map_free, 1.0 + CLEARANCE_WEIGHT * _tightness(grid)))
+    base = grid.cache["graph"]
+    factor = np.where(grid.blocked.reshape(-1), _BLOCKED_FACTOR, 1.0)
+    graph = csr_matrix((base.data * factor[base.indices], base.indices, base.indptr), shape=base.shape)
+    dist, pred = dijkstra(graph, indices=start[0] * ny + start[1], return_predecessors=True)
+    dist[dist >= _BLOCKED_FACTOR] = np.inf
+    return dist, pred
+
+
+def _cells_to(pred: np.ndarray, ny: int, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
+    node, first = goal[0] * ny + goal[1], start[0] * ny + start[1]
+    path = [node]
+    while node != first:
+        node = int(pred[node])
+        if node < 0:
+            raise NoRoute("no free way to the goal")
+        path.append(node)
+    return [(n // ny, n % ny) for n in path[::-1]]
 
 
 def plan_route(grid: GridMap, start_xy, goal_xy) -> Route:
@@ -165,8 +188,10 @@ def plan_route(grid: GridMap, start_xy, goal_xy) -> Route:
         raise NoRoute(f"no free cell within {SNAP_RADIUS} m of the start {np.round(start_xy, 2).tolist()}")
     if goal is None:
         raise NoRoute(f"no free cell within {SNAP_RADIUS} m of the goal {np.round(goal_xy, 2).tolist()}")
-    cost = 1.0 + CLEARANCE_WEIGHT * _tightness(grid)
-    cells = _astar(free, cost, s, goal)
+    dist, pred = _search(grid, free, s)
+    if not math.isfinite(dist[goal[0] * free.shape[1] + goal[1]]):
+        raise NoRoute("no free way to the goal")
+    cells = _cells_to(pred, free.shape[1], s, goal)
     pts = np.array([grid.centre(c) for c in cells])
     start_pt = np.asarray(start_xy, dtype=float)[:2]
     goal_pt = np.asarray(goal_xy, dtype=float)[:2]
@@ -175,3 +200,14 @@ def plan_route(grid: GridMap, start_xy, goal_xy) -> Route:
     pts = smooth_path(grid, pts, free)
     pts = np.vstack([start_pt, pts[1:]]) if free[grid.cell(start_pt)] else np.vstack([start_pt, pts])
     return Route(pts, float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()))
+
+
+def travel_distances(grid: GridMap, start_xy) -> np.ndarray:
+    """Route cost [m, as the planner counts it] from a start to every cell, (nx, ny); inf where
+    no way leads. For choosing among many candidate goals with one search."""
+    free = grid.free()
+    s = _nearest_free(free, grid, start_xy)
+    if s is None:
+        return np.full(free.shape, np.inf)
+    dist, _ = _search(grid, free, s)
+    return dist.reshape(free.shape) * grid.resolution
