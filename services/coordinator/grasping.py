@@ -55,11 +55,14 @@ def clearance(sc: Scenario, p_xy, ignore_around=None) -> float:
     return best
 
 
-def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE) -> np.ndarray:
+def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, travel=None) -> np.ndarray:
     """The best clear floor point at ``distance`` from the target, seen from ``from_xy``.
 
     Best: short to drive to, and open (clearance counts up to OPEN_CLEARANCE), so
     the platform is not sent into a pocket between obstacles it cannot settle in.
+    ``travel`` (optional): floor point -> the length of the way there (inf: no way), from the
+    route planner; without it, the straight-line distance from ``from_xy`` counts, which
+    prefers the side facing the start even when that side cannot be reached.
     When no direction is clear at ``distance``, farther rings are tried up to
     STAND_DISTANCE_MAX. Raises NoStandPoint when every one is blocked.
     """
@@ -72,8 +75,11 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
             p = target + ring * np.array([math.cos(a), math.sin(a)])
             if clearance(sc, p) < STAND_CLEARANCE:
                 continue
+            way = float(np.linalg.norm(p - start)) if travel is None else float(travel(p))
+            if not math.isfinite(way):
+                continue  # no way leads there
             openness = min(clearance(sc, p, ignore_around=target), OPEN_CLEARANCE)
-            cost = float(np.linalg.norm(p - start)) - OPENNESS_WEIGHT * openness
+            cost = way - OPENNESS_WEIGHT * openness
             if cost < best_cost:
                 best, best_cost = p, cost
         if best is not None:

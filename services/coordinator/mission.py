@@ -30,6 +30,7 @@ import numpy as np
 
 from services.coordinator import grasping
 from shared import robot
+from shared.planning import grid_from_scenario, travel_distances
 from shared.scenario import Scenario
 
 # Tolerances and time limits of the phases (simulated seconds); see docs/coordinator.md.
@@ -117,11 +118,26 @@ class Mission:
     _close: bool = False
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
+    # stand points by the length of the way there over the route planner's map (False: by the
+    # straight line, as before the route layer)
+    stand_by_travel: bool = True
+    _grid: object = None
 
     def __post_init__(self):
         self.records = [TaskRecord(t.pick) for t in self.scenario.tasks]
         if not self.records:
             self.phase = "done"
+        if self.stand_by_travel:
+            # built here, not in a control tick: the first search also builds the map's graph
+            self._grid = grid_from_scenario(self.scenario)
+            travel_distances(self._grid, self.scenario.robot.start[:2])
+
+    def _stand_point(self, target_xy, obs: Observation) -> np.ndarray:
+        if self._grid is None:
+            return grasping.stand_point(self.scenario, target_xy, obs.pose[:2])
+        grid = self._grid
+        dist = travel_distances(grid, obs.pose[:2])
+        return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], travel=lambda p: dist[grid.cell(p)])
 
     # -- helpers -------------------------------------------------------------
     def _enter(self, phase: str, t: float) -> None:
@@ -142,7 +158,7 @@ class Mission:
     def _plan_pick(self, obs: Observation) -> None:
         obj = self._object()
         grasp_point = obj.position + np.array([0.0, 0.0, self._grasp_height()])
-        self._stand = grasping.stand_point(self.scenario, obj.position[:2], obs.pose[:2])
+        self._stand = self._stand_point(obj.position[:2], obs)
         self._grasp = grasping.grasp_pose(grasp_point, self._stand)
         self._pregrasp = grasping.pregrasp_pose(self._grasp)
         self._tool_target = self._pregrasp
@@ -150,7 +166,7 @@ class Mission:
 
     def _plan_place(self, obs: Observation) -> None:
         place = self.scenario.tasks[self.task].place
-        self._place_stand = grasping.stand_point(self.scenario, place[:2], obs.pose[:2])
+        self._place_stand = self._stand_point(place[:2], obs)
         self._place = grasping.place_pose(place, self._grasp_height(), self._place_stand)
         self._tool_target = self._place
 
