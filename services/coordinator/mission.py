@@ -30,7 +30,7 @@ import numpy as np
 
 from services.coordinator import grasping
 from shared import robot
-from shared.planning import grid_from_scenario, travel_distances
+from shared.planning import GridMap, grid_from_scenario, travel_distances
 from shared.scenario import Scenario
 
 # Tolerances and time limits of the phases (simulated seconds); see docs/coordinator.md.
@@ -121,7 +121,7 @@ class Mission:
     # stand points by the length of the way there over the route planner's map (False: by the
     # straight line, as before the route layer)
     stand_by_travel: bool = True
-    _grid: object = None
+    _grid: GridMap | None = None
 
     def __post_init__(self):
         self.records = [TaskRecord(t.pick) for t in self.scenario.tasks]

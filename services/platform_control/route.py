@@ -184,8 +184,7 @@ class RouteFollower:
         wp = route.waypoints
         self._leg_clear = np.array([segment_clearance(self.grid, a, b) for a, b in zip(wp[:-1], wp[1:])])
         self.blocked_since = None
-        self._best = route.length
-        self._progress_t = t
+        self._best = route.length  # progress is counted on the new route; the time without it runs on
 
     # --- geometry along the route ----------------------------------------------------
     def _in_sight(self, xy, k: int) -> bool:
@@ -286,6 +285,7 @@ class RouteFollower:
             self._give_up("no route over the map")
         else:
             self._adopt(route, t)
+        self._progress_t = t
 
     def _plan_any(self, t: float, xy) -> Route | None:
         """A route avoiding the occupancy layer; else one over the map and the recovery marks

@@ -68,7 +68,7 @@ class GridMap:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.clearance.shape  # type: ignore[return-value]
+        return self.clearance.shape
 
     def free(self) -> np.ndarray:
         """(nx, ny) True where the platform may stand."""
