@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from services.platform_control.obstacles import scan_points
 from shared import robot
@@ -108,7 +109,8 @@ class RouteFollower:
         self.index = 0  # the route's waypoint last aimed at
         self.status = "idle"
         self.seen_at = np.full(self.grid.shape, -np.inf)  # the occupancy layer: when each cell was last hit
-        self.seen = np.zeros((0, 2))  # centres of the cells in the layer now
+        self._occupied = np.zeros(self.grid.shape, bool)  # the cells in the layer now
+        self.seen = np.zeros((0, 2))  # their centres
         self.marks: list[tuple[float, float, float]] = []  # x, y, time marked by a recovery
         self.recoveries = 0  # per target
         self.recoveries_total = 0
@@ -154,18 +156,20 @@ class RouteFollower:
         nx, ny = grid.shape
         ij = ij[(ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)]
         self.seen_at[ij[:, 0], ij[:, 1]] = t
-        self.seen = grid.origin + grid.resolution * np.argwhere(self.seen_at >= t - self.s.obstacle_life_s)
+        self._occupied = self.seen_at >= t - self.s.obstacle_life_s
+        self.seen = grid.origin + grid.resolution * np.argwhere(self._occupied)
         self.marks = [m for m in self.marks if m[2] >= t - self.s.mark_life_s]
 
     def _apply_layers(self, with_seen: bool) -> None:
-        blocked = np.zeros(self.grid.shape, bool)
-        infl = self.grid.inflation
-        pts = [(m[0], m[1], self.s.mark_radius + infl) for m in self.marks]
-        if with_seen:
-            pts += [(float(cx), float(cy), infl) for cx, cy in self.seen]
-        for x, y, r in pts:
-            blocked |= self.grid.block_disc((x, y), r)
-        self.grid.blocked = blocked
+        """The grid's blocked layer: the recovery marks, and (with_seen) the occupancy layer's
+        cells, each grown by the inflation (one distance transform for all of them)."""
+        grid = self.grid
+        blocked = np.zeros(grid.shape, bool)
+        for x, y, _ in self.marks:
+            blocked |= grid.block_disc((x, y), self.s.mark_radius + grid.inflation)
+        if with_seen and len(self.seen):
+            blocked |= distance_transform_edt(~self._occupied) * grid.resolution <= grid.inflation
+        grid.blocked = blocked
 
     def _plan(self, t: float, start, with_seen: bool = True) -> Route | None:
         self._apply_layers(with_seen)
