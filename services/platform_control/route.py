@@ -115,6 +115,7 @@ class RouteFollower:
         self.recoveries = 0  # per target
         self.recoveries_total = 0
         self.replans = 0
+        self.initial_length = 0.0  # m, of the first route to the current target
         self.blocked_since: float | None = None
         self._best = math.inf
         self._progress_t = 0.0
@@ -289,6 +290,7 @@ class RouteFollower:
             self._give_up("no route over the map")
         else:
             self._adopt(route, t)
+            self.initial_length = route.length
         self._progress_t = t
 
     def _plan_any(self, t: float, xy) -> Route | None:

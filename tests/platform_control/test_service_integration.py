@@ -69,7 +69,8 @@ def start(bus, launch, scenario: str, max_ticks: int, pc_args=(), sim_args=()):
     path = str(SCENARIOS / f"{scenario}.toml")
     procs = {
         "localization": launch("services.localization", "--time-mode", "lockstep", "--scenario", path),
-        "platform_control": launch("services.platform_control", "--time-mode", "lockstep", *pc_args),
+        # the paper's layer (Eq. 8-21) alone: these cases measure it (the route layer: test_route_closed_loop.py)
+        "platform_control": launch("services.platform_control", "--time-mode", "lockstep", "--route", "off", *pc_args),
     }
     procs["sim"] = launch("sim", "--time-mode", "lockstep", "--scenario", path, "--max-ticks", str(max_ticks),
                           "--camera-every", "0", "--wait-for", "localization,platform_control", *sim_args)

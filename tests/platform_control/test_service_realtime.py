@@ -61,7 +61,8 @@ def test_realtime_age_limit_nan_and_resume(bus, launch):
     bus.subscribe("cmd/wheels", on_wheels)
     bus.subscribe("health/platform_control", lambda _k, m: health.update(m))
     bus.watch_liveliness("alive/*", lambda s, up: alive.__setitem__(s.split("/", 1)[1], up))
-    proc = launch("services.platform_control", "--time-mode", "realtime", "--rate", "20")
+    # the paper's layer alone: the feeder's target (20, 0) is far outside any map
+    proc = launch("services.platform_control", "--time-mode", "realtime", "--rate", "20", "--route", "off")
     wait_until(lambda: alive.get("platform_control"), timeout=20, what="alive/platform_control")
     feeder = Feeder(bus)
     feeder.start()
