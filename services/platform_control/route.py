@@ -235,10 +235,10 @@ class RouteFollower:
         """The guide for this tick, or None without a target (the caller stops as before)."""
         x, y, th = (float(v) for v in pose)
         xy = np.array([x, y])
-        self._trail = (self._trail + [(x, y)])[-400:]
         if target is None:
             self.target, self.route, self.status = None, None, "idle"
             return None
+        self._trail = (self._trail + [(x, y)])[-400:]
         target = np.asarray(target, dtype=float)[:2]
         self._observe(t, (x, y, th), scan)
         if self.target is None or float(np.linalg.norm(target - self.target)) > 0.05:
@@ -426,7 +426,10 @@ def guided_step(follower: RouteFollower | None, state, inputs, dt: float, settin
     from services.platform_control.step import _gate, control_step  # step.py does not know this layer
 
     guide = None
-    if follower is not None and _gate(inputs) is None:
+    gate = _gate(inputs) if follower is not None else "off"
+    if gate == "no_target":
+        follower.update(t, (0.0, 0.0, 0.0), None, inputs.scan, 0.0, 0.0)  # idle: the route is dropped
+    elif gate is None:
         pose, plan = inputs.pose, inputs.plan
         guide = follower.update(t, (pose["x"], pose["y"], pose["theta"]), plan.get("platform_target"), inputs.scan,
                                 float(inputs.weights["w_mobile"]), state.yaw_out)
