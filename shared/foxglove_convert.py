@@ -510,10 +510,15 @@ def covariance_ellipse(stamp: float, x: float, y: float, theta: float, cov: np.n
 
 
 def _xy_points(value) -> list[tuple[float, float]]:
-    """A route as points: [[x, y], ...], [[x, y, theta], ...] or [{"x":…, "y":…}, ...]; bad entries skipped."""
+    """A route as points: flat [x0, y0, x1, y1, ...] (plan/route), [[x, y], ...], [[x, y, theta], ...] or
+    [{"x":…, "y":…}, ...]; bad entries skipped."""
     out: list[tuple[float, float]] = []
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
     if not isinstance(value, (list, tuple)):
         return out
+    if value and all(isinstance(c, (int, float)) for c in value):  # plan/route's flat x0, y0, x1, y1, ...
+        value = [value[i:i + 2] for i in range(0, len(value) - 1, 2)]
     for p in value:
         if isinstance(p, dict):
             p = (p.get("x"), p.get("y"))
@@ -523,7 +528,7 @@ def _xy_points(value) -> list[tuple[float, float]]:
 
 
 def route_scene(msg: dict) -> fm.SceneUpdate:
-    """``plan/route`` (when a planner publishes one) as a line on the floor through its waypoints."""
+    """``plan/route`` (platform_control's route layer) as a line on the floor through its waypoints."""
     ts = timestamp(_numd(msg, "stamp", 0.0))
     pts: list[tuple[float, float]] = []
     for name in ("waypoints", "points", "route", "path"):

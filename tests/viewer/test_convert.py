@@ -142,6 +142,10 @@ def test_route_is_drawn_when_there_and_cleared_when_empty():
     assert [(p.x, p.y) for p in line.entities[0].lines[0].points] == [(1, 1), (2, 1.5), (3, 2)]
     cleared = dec(conv.convert("plan/route", {"stamp": 1.0})[0])
     assert cleared.deletions[0].id == "plan/route" and not cleared.entities
+    # platform_control's plan/route: waypoints flat, x0, y0, x1, y1, ... (shared/messages.py)
+    flat = dec(conv.convert("plan/route", {"stamp": 2.0, "status": "following", "waypoints": np.array([1.0, 3.0, 2.5, 3.5, 4.0, 3.0]),
+                                           "next": 1, "length": 3.2, "target": [4.0, 3.0], "recoveries": 0, "replans": 0})[0])
+    assert [(p.x, p.y) for p in flat.entities[0].lines[0].points] == [(1.0, 3.0), (2.5, 3.5), (4.0, 3.0)]
 
 
 @pytest.mark.parametrize("key, msg", [

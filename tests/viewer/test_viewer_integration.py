@@ -178,8 +178,10 @@ def decoded(run):
 
 
 def test_recording_has_every_foxglove_channel(decoded):
-    missing = set(fc.TOPICS) - set(decoded["fox"]) - {"/plan/route"}  # no planner publishes plan/route yet
+    missing = set(fc.TOPICS) - set(decoded["fox"])
     assert not missing, sorted(decoded["fox"])
+    routes = [m for _, m in decoded["fox"]["/plan/route"] if m.entities]  # the route layer's route, drawn on the floor
+    assert routes and len(routes[-1].entities[0].lines[0].points) >= 2
 
 
 def test_recorded_scan_image_and_poses_are_sane(run, decoded):
