@@ -81,7 +81,19 @@ def free_space(sc: Scenario, inflation: float = robot.FOOTPRINT_RADIUS + FEASIBI
     xs = np.arange(lo[0], hi[0] + resolution / 2, resolution)
     ys = np.arange(lo[1], hi[1] + resolution / 2, resolution)
     gx, gy = np.meshgrid(xs, ys)
-    free = clearance(sc, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape) > inflation
+    free = np.ones(gx.shape, dtype=bool)
+    cells = np.column_stack([gx.ravel(), gy.ravel()])
+    for w in sc.walls:
+        free &= segment_distances(w.start, w.end, cells).reshape(gx.shape) > inflation
+    for ob in sc.obstacles:
+        # only the cells within the obstacle's bounding circle plus the inflation can be blocked by it
+        reach = (ob.radius if ob.shape == "circle" else float(np.linalg.norm(ob.size)) / 2.0) + inflation
+        j0, j1 = np.searchsorted(xs, [ob.center[0] - reach, ob.center[0] + reach])
+        i0, i1 = np.searchsorted(ys, [ob.center[1] - reach, ob.center[1] + reach])
+        if i1 <= i0 or j1 <= j0:
+            continue
+        window = np.column_stack([gx[i0:i1, j0:j1].ravel(), gy[i0:i1, j0:j1].ravel()])
+        free[i0:i1, j0:j1] &= footprint_distances(ob, window).reshape(i1 - i0, j1 - j0) > inflation
     labels, _ = ndimage.label(free)  # 4-connected: no squeezing diagonally between two blocked cells
     return Grid(labels, lo, resolution)
 

@@ -86,8 +86,12 @@ class _Draw:
     def place(self, make) -> Obstacle | None:
         """Try PLACE_TRIES centres for the shape ``make(center)``; keep the first that fits."""
         lo = self.p.min_passage  # nearer a wall it could never fit
-        for _ in range(PLACE_TRIES):
-            center = np.round(self.rng.uniform([lo, lo], [self.W - lo, self.H - lo]), 3)
+        centers = np.round(self.rng.uniform([lo, lo], [self.W - lo, self.H - lo], size=(PLACE_TRIES, 2)), 3)
+        inner = _inner_radius(make(centers[0]))
+        hopeless = np.zeros(PLACE_TRIES, dtype=bool)
+        for other in self.shapes:  # even the circles inscribed in the two are too close: no need to look closer
+            hopeless |= np.linalg.norm(centers - other.center, axis=1) - inner - _inner_radius(other) < lo
+        for center in centers[~hopeless]:
             ob = make(center)
             if self.fits(ob):
                 self.shapes.append(ob)
@@ -265,17 +269,17 @@ def _obstacle_table(ob: Obstacle, what: str) -> dict:
 
 
 def generate_scenario(profile: Profile, seed: int, index: int, max_time: float | None = None,
-                      sensors: str | None = None) -> Generated:
+                      sensors: str | None = None, max_attempts: int = MAX_ATTEMPTS) -> Generated:
     """Scenario ``index`` of the campaign (profile, seed): drawn, loaded, checked feasible.
 
     Raises:
-        GenerationError: no draw met the profile's rules in MAX_ATTEMPTS (the profile is too tight).
+        GenerationError: no draw met the profile's rules in max_attempts (the profile is too tight).
     """
     if sensors is not None and sensors not in SENSOR_PROFILES:
         raise GenerationError(f"sensor profile must be one of {', '.join(SENSOR_PROFILES)}, got {sensors!r}")
     rng = np.random.default_rng([seed, index, zlib.crc32(profile.name.encode())])
     name = f"{profile.name}-s{seed}-{index:04d}"
-    for attempt in range(1, MAX_ATTEMPTS + 1):
+    for attempt in range(1, max_attempts + 1):
         drawn = _draw(rng, profile, name, max_time)
         if drawn is None:
             continue
@@ -291,7 +295,7 @@ def generate_scenario(profile: Profile, seed: int, index: int, max_time: float |
                   f"# ({attempt} draw{'s' if attempt > 1 else ''}; feasibility checked). The distribution: docs/campaign.md.\n")
         text = header + to_toml(data) + (f"\n[sensors]\nprofile = {json.dumps(sensors)}\n" if sensors else "")
         return Generated(name, text, data, {k: v.tolist() for k, v in stands.items()}, attempt)
-    raise GenerationError(f"profile {profile.name}: no feasible scenario in {MAX_ATTEMPTS} draws (seed {seed}, index {index})")
+    raise GenerationError(f"profile {profile.name}: no feasible scenario in {max_attempts} draws (seed {seed}, index {index})")
 
 
 def _strip_comments(data: dict) -> dict:
