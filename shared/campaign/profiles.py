@@ -148,4 +148,4 @@ def _cell(value) -> str:
 def _num(x) -> str:
     if isinstance(x, float) and abs(abs(x) - math.pi) < 1e-9:
         return "−π" if x < 0 else "π"
-    return f"{x:g}"
+    return f"{x:g}".replace("-", "−")

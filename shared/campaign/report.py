@@ -11,6 +11,7 @@ from __future__ import annotations
 import html
 import json
 import math
+import re
 from collections import Counter
 from pathlib import Path
 from statistics import median
@@ -44,7 +45,7 @@ def failure_cause(metrics: dict, case: dict) -> str | None:
     events = metrics.get("collision_events") or []
     if metrics.get("collisions", 0) > 0:
         first = events[0] if events else {}
-        thing = str(first.get("with", "?")).split(":")[0]
+        thing = re.sub(r"[\[:].*", "", str(first.get("with", "?")))  # "obstacle[3]" -> "obstacle": the kind
         return f"collision: {first.get('part', '?')} with {thing}"
     ended = str(metrics.get("ended_by", "?"))
     if ended.startswith("service_died") or ended in ABNORMAL_ENDS:
@@ -64,7 +65,7 @@ def failure_cause(metrics: dict, case: dict) -> str | None:
         return "max_time: " + ("picked, not placed" if t.get("picked") else "not picked")
     if t.get("picked") and t.get("t_placed_s") is not None:
         return "placed off target"
-    return f"ended: {ended}, " + ("picked, not placed" if t.get("picked") else "not picked")
+    return f"{ended}: a task " + ("picked, not placed" if t.get("picked") else "not picked")
 
 
 def collect(folder: Path) -> list[dict]:

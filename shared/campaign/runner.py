@@ -17,6 +17,7 @@ import json
 import os
 import random
 import shlex
+import signal
 import socket
 import subprocess
 import sys
@@ -105,6 +106,30 @@ def _bindable(port: int) -> bool:
     return True
 
 
+def _load_prctl():
+    try:
+        import ctypes
+
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl
+    except OSError:
+        return None  # not Linux: no such guard
+
+
+# Looked up here, in the parent: after a fork in a threaded process the child may only call, not dlopen.
+_PRCTL = _load_prctl()
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the process that started it dies (Linux).
+
+    A Dask nanny kills a worker it restarts with SIGKILL, and a killed campaign dies without
+    cleaning up; without this their ``mobman run`` would go on as orphans. ``mobman run`` stops its
+    own children on SIGTERM.
+    """
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+
+
 def run_argv(scenario: str, out: str, port: int, robot: str, max_wall: float | None) -> list[str]:
     """The ``mobman run`` arguments of one case."""
     argv = ["run", "--scenario", scenario, "--out", out, "--listen", f"tcp/127.0.0.1:{port}", "--robot", robot, "--quiet"]
@@ -131,7 +156,8 @@ def run_case(spec: CaseSpec, out_dir: str | None = None) -> dict:
             tried.append(lock.port)
             try:
                 argv = [sys.executable, "-m", "shared.cli", *run_argv(str(scenario), str(out), lock.port, spec.robot, spec.max_wall)]
-                proc = subprocess.run(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                proc = subprocess.run(argv, env=env, capture_output=True, text=True,
+                                      preexec_fn=_die_with_parent)
             finally:
                 lock.release()
             port_taken = proc.returncode == 2 and "is in use" in proc.stderr
@@ -238,7 +264,7 @@ def _run_here(folder: Path, todo: list[CaseSpec], jobs: int, save: Callable[[Cas
 def _run_on_dask(address: str, todo: list[CaseSpec], save: Callable[[CaseSpec, dict], None]) -> None:
     from distributed import Client, as_completed
 
-    with Client(address, set_as_default=False) as client:
+    with Client(address) as client:  # the default client while it lasts: as_completed looks for one
         futures = {client.submit(run_case, spec, None, key=f"mobman-case-{spec.robot}", pure=False): spec for spec in todo}
         for fut in as_completed(futures):
             save(futures[fut], fut.result())
