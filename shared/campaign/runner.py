@@ -28,6 +28,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 DEFAULT_PORTS = (7500, 7999)
 PORT_ATTEMPTS = 3  # a port taken between our bind test and the router's bind: try another
@@ -229,10 +230,14 @@ def run_campaign(folder: Path, jobs: int = 1, resume: bool = False, ports: tuple
         where = f"the Dask cluster at {dask_address}" if dask_address else f"{jobs} at a time"
         print(f"campaign: {len(todo)} to run, {len(done)} already finished; {where}; outputs in {folder}/runs", flush=True)
 
-    def save(spec: CaseSpec, result: dict) -> None:
+    def save(spec: CaseSpec, future) -> None:
+        try:
+            result = future.result()
+        except Exception as exc:  # noqa: BLE001 -- one broken case (no free port, a lost worker) must not end the campaign
+            progress.finished(spec.name, False, f"not run: {type(exc).__name__}: {exc} (--resume tries it again)")
+            return
         outcome = _save(folder, spec, result)
-        m = _metrics(folder, spec.name)
-        progress.finished(spec.name, m.get("success"), outcome)
+        progress.finished(spec.name, _metrics(folder, spec.name).get("success"), outcome)
 
     if dask_address:
         _run_on_dask(dask_address, todo, save)
@@ -242,7 +247,7 @@ def run_campaign(folder: Path, jobs: int = 1, resume: bool = False, ports: tuple
     return {"total": len(scenarios), "ran": ran, "skipped": len(done), "successes": progress.successes}
 
 
-def _run_here(folder: Path, todo: list[CaseSpec], jobs: int, save: Callable[[CaseSpec, dict], None]) -> None:
+def _run_here(folder: Path, todo: list[CaseSpec], jobs: int, save: Callable[[CaseSpec, Any], None]) -> None:
     with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="case") as pool:
         pending = {}
         for spec in todo:
@@ -253,7 +258,7 @@ def _run_here(folder: Path, todo: list[CaseSpec], jobs: int, save: Callable[[Cas
             while pending:
                 ready, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in ready:
-                    save(pending.pop(fut), fut.result())
+                    save(pending.pop(fut), fut)
         except KeyboardInterrupt:
             # the runs got the same SIGINT from the terminal and end as "interrupted"; not saved, so --resume reruns them
             for fut in pending:
@@ -261,13 +266,13 @@ def _run_here(folder: Path, todo: list[CaseSpec], jobs: int, save: Callable[[Cas
             raise
 
 
-def _run_on_dask(address: str, todo: list[CaseSpec], save: Callable[[CaseSpec, dict], None]) -> None:
+def _run_on_dask(address: str, todo: list[CaseSpec], save: Callable[[CaseSpec, Any], None]) -> None:
     from distributed import Client, as_completed
 
     with Client(address) as client:  # the default client while it lasts: as_completed looks for one
         futures = {client.submit(run_case, spec, None, key=f"mobman-case-{spec.robot}", pure=False): spec for spec in todo}
         for fut in as_completed(futures):
-            save(futures[fut], fut.result())
+            save(futures[fut], fut)
 
 
 def _save(folder: Path, spec: CaseSpec, result: dict) -> str:

@@ -28,3 +28,19 @@ def test_run_and_report_refuse_a_folder_without_scenarios_or_runs(tmp_path, caps
     assert "no finished case" in capsys.readouterr().err
     assert main(["campaign", "run", str(tmp_path), "--jobs", "0"]) == 2
     assert main(["campaign", "run", str(tmp_path), "--ports", "80-90"]) == 2
+
+
+def test_a_case_without_a_free_port_is_reported_and_left_for_resume(tmp_path, capsys):
+    """The only allowed port is taken: the case is not run, the campaign goes on and says so."""
+    import socket
+
+    assert main(["campaign", "generate", "--n", "1", "--seed", "1", "--out", str(tmp_path)]) == 0
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["campaign", "run", str(tmp_path), "--ports", f"{port}-{port}"]) == 0
+    out = capsys.readouterr().out
+    assert "not run: CampaignError: no free port" in out
+    assert "0/1 succeeded (0 run now" in out
+    assert not (tmp_path / "runs" / "household-s1-0000" / "case.json").exists()
