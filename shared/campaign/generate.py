@@ -285,7 +285,7 @@ def generate_scenario(profile: Profile, seed: int, index: int, max_time: float |
             continue
         data, stands = drawn
         try:
-            sc = parse_scenario({k: v for k, v in _strip_comments(data).items()}, name)
+            sc = parse_scenario(_strip_comments(data), name)
             validate_scenario(sc)
         except ScenarioError:
             continue  # e.g. a place under another surface's overhang: draw again
