@@ -78,7 +78,7 @@ HOUSEHOLD = Profile(
 
 CLUTTER = Profile(
     name="clutter",
-    description="a small crowded room: many pillars and boxes, passages close to the minimum",
+    description="a crowded room: many pillars and boxes, passages close to the minimum",
     room_x=(7.0, 10.0), room_y=(6.0, 8.0),
     tasks=(1, 2),
     surface_side=(0.5, 0.9), pick_height=(0.40, 0.90), place_height=(0.40, 0.90), surface_yaw_any=True,
