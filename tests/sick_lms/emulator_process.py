@@ -19,6 +19,7 @@ class EmulatorProcess:
         self.proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=ROOT, stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
         self._lines: queue.Queue[str] = queue.Queue()
+        self._send_lock = threading.Lock()  # one command and its answer at a time (a test and its world may both send)
         threading.Thread(target=self._pump, daemon=True).start()
         ready = self.line(timeout=15.0)
         if not ready.startswith("READY "):
@@ -34,9 +35,10 @@ class EmulatorProcess:
 
     def send(self, command: str) -> str:
         """A fault command; returns the emulator's OK/ERR line."""
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-        return self.line()
+        with self._send_lock:
+            self.proc.stdin.write(command + "\n")
+            self.proc.stdin.flush()
+            return self.line()
 
     def stats(self) -> dict:
         return json.loads(self.send("stats"))
