@@ -37,7 +37,7 @@ import numpy as np
 from shared import keys
 from shared.bus import Bus, BusSettings, add_bus_arguments, bus_settings_from_args
 from shared.exceptions import MessageError, MobmanError, SettingsError
-from shared.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario
+from shared.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario, robot_map
 
 TIME_MODES = ("lockstep", "realtime")
 # Lockstep: an input (or command) that missed a whole timeout is waited for only this
@@ -198,14 +198,17 @@ def settings_from_args(name: str, args: argparse.Namespace, env: Mapping[str, st
     )
 
 
-def load_run_scenario(settings: Settings) -> Settings:
+def load_run_scenario(settings: Settings, world: bool = False) -> Settings:
     """Load and validate the scenario of the run (``--scenario``, else the bundled paper scenario).
 
+    ``world``: the process is the simulator and gets the whole world; every other process gets the
+    robot's map (``robot_map``: without the ``[sensors] unmapped_obstacles``).
     Raises ScenarioError (a MobmanError: the process refuses to start with exit 2).
     """
     path = settings.scenario_path or str(DEFAULT_SCENARIO)
     settings.scenario_path = path
-    settings.scenario = load_scenario(path)
+    scenario = load_scenario(path)
+    settings.scenario = scenario if world else robot_map(scenario)
     return settings
 
 
@@ -293,6 +296,7 @@ class Process:
 
     name: str = "process"
     needs_scenario: bool = False  # main_for loads --scenario into settings.scenario
+    sees_world: bool = False  # the simulator: settings.scenario is the world, not the robot's map
     exit_code: int = 0  # what main_for returns after run ends
 
     @classmethod
@@ -587,7 +591,7 @@ def parse_settings(process_cls: type[Process], argv: list[str] | None = None,
 def configure_from_settings(process_cls: type[Process], settings: Settings) -> Process:
     """The configured process: its scenario loaded (if it needs one), then constructed. Raises MobmanError."""
     if process_cls.needs_scenario:
-        load_run_scenario(settings)
+        load_run_scenario(settings, world=process_cls.sees_world)
     return process_cls(settings)
 
 

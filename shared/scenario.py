@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ import numpy as np
 from shared import kinematics, robot
 from shared.exceptions import MobmanError
 from shared.geometry import point_segment_distance
+from shared.sensor_config import SensorConfig, SensorConfigError, sensor_config
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
 
@@ -172,6 +173,7 @@ class Scenario:
     objects: list[GraspObject]
     tasks: list[Task]
     path: Path | None = None
+    sensors: SensorConfig = field(default_factory=SensorConfig)  # [sensors]: error models (shared/sensor_config.py)
 
     def segments(self) -> np.ndarray:
         """Walls and box edges as 2-D line segments (M, 2, 2): [[x0, y0], [x1, y1]]."""
@@ -290,7 +292,7 @@ class _Reader:
         return out
 
 
-_TOP_KEYS = {"name", "seed", "max_time", "rate", "robot", "walls", "obstacles", "movers", "objects", "tasks"}
+_TOP_KEYS = {"name", "seed", "max_time", "rate", "robot", "walls", "obstacles", "movers", "objects", "tasks", "sensors"}
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -380,6 +382,17 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         r.no_unknown(t, p, {"pick", "place"})
         tasks.append(Task(pick=r.string(t, "pick", p), place=r.vector(t, "place", p, 3)))
 
+    sensors_table = data.get("sensors", {})
+    if not isinstance(sensors_table, dict):
+        raise r.fail("sensors", f"expected a table, got {type(sensors_table).__name__}")
+    try:
+        sensors = sensor_config(sensors_table)
+    except SensorConfigError as exc:
+        raise r.fail("sensors." + exc.field, exc.message) from exc
+    for k in sensors.unmapped_obstacles:
+        if k >= len(obstacles):
+            raise r.fail("sensors.unmapped_obstacles", f"index {k}: the scenario has {len(obstacles)} obstacles")
+
     return Scenario(
         name=r.string(data, "name", ""),
         seed=r.integer(data, "seed", ""),
@@ -392,7 +405,18 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         objects=objects,
         tasks=tasks,
         path=Path(file) if not isinstance(file, Path) else file,
+        sensors=sensors,
     )
+
+
+def robot_map(sc: Scenario) -> Scenario:
+    """The scenario as the robot's map: without the obstacles ``[sensors] unmapped_obstacles`` names
+    (the world has them, the map the robot is given does not). The scenario itself when there are none."""
+    missing = set(sc.sensors.unmapped_obstacles)
+    if not missing:
+        return sc
+    kept = [ob for i, ob in enumerate(sc.obstacles) if i not in missing]
+    return replace(sc, obstacles=kept, sensors=replace(sc.sensors, unmapped_obstacles=()))
 
 
 def _wall_distance(sc: Scenario, p: np.ndarray) -> float:

@@ -130,9 +130,19 @@ def drift_target(arm_com_x: float, arm_com_x_home: float) -> float:
     return DRIFT_GAIN * (arm_com_x - arm_com_x_home)
 
 
+class WheelErrors(NamedTuple):
+    """Systematic odometry errors (sim/errors.py OdometryErrors): wheel_scale (2,) ground/measured − 1,
+    track_scale effective/nominal track width − 1, slip_accel extra relative slip std per m/s², gyro_bias rad/s."""
+
+    wheel_scale: np.ndarray
+    track_scale: float
+    slip_accel: float
+    gyro_bias: float
+
+
 def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float, dt: float,
                   arm_com_x: float, arm_com_x_home: float,
-                  noise: PlatformNoise) -> tuple[SimPlatformState, LimitCounts]:
+                  noise: PlatformNoise, wheel_errors: WheelErrors | None = None) -> tuple[SimPlatformState, LimitCounts]:
     """Advance the platform by dt (s).
 
     The wheels follow the commanded speeds within the limits plus the balance drift velocity;
@@ -151,10 +161,16 @@ def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float,
     half_track = robot.WHEELBASE / 2.0
     wheel_left = v + drift_v - omega * half_track
     wheel_right = v + drift_v + omega * half_track
-    ground_left = wheel_left * (1.0 + float(noise.slip[0]))
-    ground_right = wheel_right * (1.0 + float(noise.slip[1]))
+    slip = noise.slip
+    scale, track, gyro_bias = np.zeros(2), 0.0, 0.0
+    if wheel_errors is not None:
+        # slip grows with acceleration; the wheels' true radii and the track width are not the nominal ones
+        slip = slip * (1.0 + wheel_errors.slip_accel * abs(v - state.v) / dt / SLIP_STD)
+        scale, track, gyro_bias = wheel_errors.wheel_scale, wheel_errors.track_scale, wheel_errors.gyro_bias
+    ground_left = wheel_left * (1.0 + float(scale[0])) * (1.0 + float(slip[0]))
+    ground_right = wheel_right * (1.0 + float(scale[1])) * (1.0 + float(slip[1]))
     v_ground = (ground_left + ground_right) / 2.0
-    w_ground = (ground_right - ground_left) / robot.WHEELBASE
+    w_ground = (ground_right - ground_left) / (robot.WHEELBASE * (1.0 + track))
 
     # Exact arc integration over the tick.
     theta_mid = state.theta + 0.5 * w_ground * dt
@@ -171,6 +187,6 @@ def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float,
         state, x=x, y=y, theta=theta, v=v, omega=omega,
         v_left=v_left_meas, v_right=v_right_meas,
         dist_left=state.dist_left + v_left_meas * dt, dist_right=state.dist_right + v_right_meas * dt,
-        yaw_rate=w_ground + noise.gyro, drift=drift, drift_v=drift_v, pitch=pitch,
+        yaw_rate=w_ground + noise.gyro + gyro_bias, drift=drift, drift_v=drift_v, pitch=pitch,
     )
     return new, counts

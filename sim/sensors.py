@@ -13,10 +13,13 @@ from typing import NamedTuple
 import numpy as np
 
 from shared import robot
+from shared.sensor_config import SensorConfig
+from sim import errors
 from sim.laser import cast_scan
 from sim.world import World
 
 LASER_RANGE_STD = 0.01  # m, LMS291 statistical error (1 sigma, 8 m mode) before cm quantisation
+SWEEP_CHUNKS = 4  # a scan taken while moving is cast from this many poses along its sweep
 
 
 class LaserConfig(NamedTuple):
@@ -32,36 +35,59 @@ class LaserConfig(NamedTuple):
         return np.linspace(-self.fov / 2.0, self.fov / 2.0, self.beams)
 
 
-def laser_pose(world: World) -> tuple[np.ndarray, float]:
-    """Laser origin (2,) in the world and its heading (rad)."""
+def laser_pose(world: World, back: float = 0.0) -> tuple[np.ndarray, float]:
+    """Laser origin (2,) in the world and its heading (rad); ``back``: that fraction of the last
+    step ago (0 now, 1 at the previous tick), for a scan older than the odometry."""
     p = world.platform
-    c, s = math.cos(p.theta), math.sin(p.theta)
+    x, y, theta = p.x, p.y, p.theta
+    if back > 0.0 and world.prev_pose is not None:
+        x, y, theta = errors.interpolate_pose(world.prev_pose, np.array([x, y, theta]), back)
+    c, s = math.cos(theta), math.sin(theta)
     mx, my, _ = robot.LASER_MOUNT
-    return np.array([p.x + c * mx - s * my, p.y + s * mx + c * my]), p.theta
+    return np.array([x + c * mx - s * my, y + s * mx + c * my]), float(theta)
 
 
-def scan_ranges(world: World, config: LaserConfig, rng: np.random.Generator | None) -> np.ndarray:
-    """Ranges (N,) m: exact ray casting against walls, box edges, circles and movers, plus
-    Gaussian noise, rounded to the resolution and clipped to [0, range_max]. A beam that hits
-    nothing reports range_max (the LMS291's "no echo" value in this project)."""
-    origin, heading = laser_pose(world)
+def _exact_scan(world: World, config: LaserConfig, latency: float, sweep: float, dt: float) -> np.ndarray:
+    """Exact ranges (N,) of a scan taken ``latency`` s before now, its beams spread over ``sweep`` s
+    (the first beam the oldest): cast in chunks from where the laser was when each chunk was taken."""
     circles = world.scenario.circles()
     movers = world.movers()
     if len(movers):
         circles = np.vstack([circles, np.column_stack([movers, world.mover_radii()])])
-    exact = cast_scan(origin, heading, config.angles(), world.scenario.segments(), circles, config.range_max)
-    no_echo = exact >= config.range_max
-    noisy = exact if rng is None else exact + rng.normal(0.0, config.range_std, exact.shape)
-    quantised = np.round(noisy / config.resolution) * config.resolution
-    out = np.clip(quantised, 0.0, config.range_max)
-    out[no_echo] = config.range_max
+    segments, angles = world.scenario.segments(), config.angles()
+    if latency <= 0.0 and sweep <= 0.0:
+        origin, heading = laser_pose(world)
+        return cast_scan(origin, heading, angles, segments, circles, config.range_max)
+    out = np.empty(angles.shape)
+    for chunk in np.array_split(np.arange(angles.size), SWEEP_CHUNKS):
+        age = latency + sweep * (1.0 - (chunk.mean() / max(angles.size - 1, 1)))
+        origin, heading = laser_pose(world, min(age / dt, 1.0))
+        out[chunk] = cast_scan(origin, heading, angles[chunk], segments, circles, config.range_max)
     return out
 
 
-def scan_message(world: World, config: LaserConfig, rng: np.random.Generator | None) -> dict:
+def scan_ranges(world: World, config: LaserConfig, rng: np.random.Generator | None,
+                model: SensorConfig | None = None, laser_errors: errors.LaserErrors | None = None,
+                dt: float = 0.05) -> np.ndarray:
+    """Ranges (N,) m: exact ray casting against walls, box edges, circles and movers, then the error
+    models of ``model`` (sim/errors.py; None: Gaussian noise only), rounded to the resolution and
+    clipped to [0, range_max]. A beam that hits nothing reports range_max (the LMS291's "no echo"
+    value in this project)."""
+    latency = 0.0
+    if model is not None and rng is not None and model.laser_latency[1] > 0.0:
+        latency = float(rng.uniform(*model.laser_latency))
+    sweep = model.laser_sweep if model is not None else 0.0
+    exact = _exact_scan(world, config, latency, sweep, dt)
+    return errors.corrupt_ranges(exact, config.range_max, config.range_std, config.resolution,
+                                 model, laser_errors, rng)
+
+
+def scan_message(world: World, config: LaserConfig, rng: np.random.Generator | None,
+                 model: SensorConfig | None = None, laser_errors: errors.LaserErrors | None = None,
+                 dt: float = 0.05) -> dict:
     angles = config.angles()
     return {
-        "ranges": scan_ranges(world, config, rng),
+        "ranges": scan_ranges(world, config, rng, model, laser_errors, dt),
         "angle_min": float(angles[0]),
         "angle_increment": float(angles[1] - angles[0]) if config.beams > 1 else config.fov,
         "range_max": float(config.range_max),
@@ -74,8 +100,12 @@ def odom_message(world: World) -> dict:
             "yaw_rate": p.yaw_rate, "pitch": p.pitch}
 
 
-def joints_message(world: World) -> dict:
-    return {"q": world.arm.q.copy(), "qd": world.arm.qd.copy()}
+def joints_message(world: World, noise_std: float = 0.0, rng: np.random.Generator | None = None) -> dict:
+    """Joint positions and applied speeds; q with encoder noise of noise_std rad when rng is given."""
+    q = world.arm.q.copy()
+    if rng is not None and noise_std > 0.0:
+        q = q + rng.normal(0.0, noise_std, q.shape)
+    return {"q": q, "qd": world.arm.qd.copy()}
 
 
 def gripper_message(world: World) -> dict:

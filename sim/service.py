@@ -20,7 +20,8 @@ from shared import keys, processes
 from shared.exceptions import MessageError, SettingsError
 from shared.runtime import Node, Process, Settings, TickInbox, main_for
 from shared.scenario import Scenario
-from sim import sensors
+from sim import errors, sensors
+from sim.platform import WheelErrors
 from sim.world import Commands, World
 
 log = logging.getLogger("mobman.sim")
@@ -97,6 +98,7 @@ class Simulator(Process):
 
     name = processes.SIM
     needs_scenario = True
+    sees_world = True  # the whole world, including what the robot's map lacks
     add_arguments = staticmethod(add_arguments)
 
     def __init__(self, settings: Settings, sim: SimSettings | None = None):
@@ -104,17 +106,38 @@ class Simulator(Process):
         self.sim = sim = sim if sim is not None else SimSettings.from_settings(settings)
         sc = sim.scenario
         self.dt = 1.0 / sc.rate
-        self.world = World.from_scenario(sc, np.random.default_rng([sim.seed, 0]))
+        cfg = self.model = sc.sensors
+        # Per-run constants and the world's offsets from the map, each from its own stream so the
+        # ideal profile's streams (0-2) are what they always were.
+        self.errors = errors.draw_errors(cfg, sim.laser_beams, np.random.default_rng([sim.seed, 3]))
+        world_sc = errors.world_from_map(sc, cfg, np.random.default_rng([sim.seed, 4]))
+        self.world = World.from_scenario(world_sc, np.random.default_rng([sim.seed, 0]))
+        if cfg.profile != "ideal" or any(self.errors.odometry.wheel_scale) or self.errors.odometry.track_scale:
+            odo = self.errors.odometry
+            self.world.wheel_errors = WheelErrors(odo.wheel_scale, odo.track_scale, odo.slip_accel, odo.gyro_bias)
+            self.world.gyro_drift = odo.gyro_drift
+            self.world.drift_rng = np.random.default_rng([sim.seed, 5])
         self.laser_rng = np.random.default_rng([sim.seed, 1])
         self.camera_rng = np.random.default_rng([sim.seed, 2])
-        self.laser = sensors.LaserConfig(beams=sim.laser_beams)
+        self.joint_rng = np.random.default_rng([sim.seed, 6])
+        self.laser = sensors.LaserConfig(beams=sim.laser_beams, range_max=cfg.laser_range_max,
+                                         resolution=cfg.laser_resolution, range_std=cfg.laser_noise)
+        self.camera_model = None
+        if cfg.camera_intrinsics > 0.0:
+            from sim.camera import CameraModel
+            self.camera_model = CameraModel(self.errors.camera_K)
+        self.brightness_phase = float(np.random.default_rng([sim.seed, 7]).uniform(0, 2 * np.pi))
+        self.frames: list[np.ndarray] = []  # rendered frames not yet published (camera latency)
         self.inbox = TickInbox(keys.COMMANDS)
         self.command_timeouts = {k: 0 for k in keys.COMMANDS}
         self.node: Node | None = None
         self._render = None
         self._camera_warned = False
         self._camera_failures = 0
-        log.info("scenario %s (%s), seed %d, rate %.1f Hz", sc.name, settings.scenario_path, sim.seed, sc.rate)
+        log.info("scenario %s (%s), seed %d, rate %.1f Hz, sensors %s: laser bias %+.4f m, wheel scale %s, "
+                 "track %+.4f", sc.name, settings.scenario_path, sim.seed, sc.rate, cfg.profile,
+                 self.errors.laser.bias, np.round(self.errors.odometry.wheel_scale, 4).tolist(),
+                 self.errors.odometry.track_scale)
 
     def health_extra(self) -> dict:
         return {"tick": self.world.tick, "sim_time_s": self.world.t,
@@ -170,25 +193,40 @@ class Simulator(Process):
             self._render = render_camera
         return self._render
 
+    def _camera_frame(self, render, w: World) -> np.ndarray | None:
+        """The frame to publish now: rendered with the camera's true intrinsics, brightness and extra
+        noise, and ``camera_latency`` frames old (None until the first has come through)."""
+        cfg = self.model
+        gain = errors.brightness_gain(cfg, w.t, self.brightness_phase) if cfg.camera_brightness > 0.0 else 1.0
+        image = render(w.scenario, w.objects, sensors.camera_pose(w), self.camera_rng,
+                       brightness=gain, model=self.camera_model)
+        image = errors.add_pixel_noise(image, cfg.camera_noise, self.camera_rng)
+        self.frames.append(image)
+        if len(self.frames) <= cfg.camera_latency:
+            return None
+        return self.frames.pop(0)
+
     def publish_tick(self, mode: str) -> None:
         w = self.world
         self._publish(keys.CLOCK, {"tick": w.tick, "dt": self.dt, "mode": mode})
         self._publish(keys.ODOM, sensors.odom_message(w))
-        self._publish(keys.JOINTS, sensors.joints_message(w))
+        self._publish(keys.JOINTS, sensors.joints_message(w, self.model.joint_noise, self.joint_rng))
         self._publish(keys.GRIPPER, sensors.gripper_message(w))
-        self._publish(keys.SCAN, sensors.scan_message(w, self.laser, self.laser_rng))
+        self._publish(keys.SCAN, sensors.scan_message(w, self.laser, self.laser_rng, self.model,
+                                                      self.errors.laser, self.dt))
         if self.sim.camera_every and w.tick % self.sim.camera_every == 0:
             render = self._camera_renderer()
             if render is not None:
                 try:
-                    image = render(w.scenario, w.objects, sensors.camera_pose(w), self.camera_rng)
+                    image = self._camera_frame(render, w)
                 except Exception:  # another module's bug must not stop the clock: count, log rarely
                     self.node.health.count("camera_errors")
                     self._camera_failures += 1
                     if self._camera_failures <= 3 or self._camera_failures % 1000 == 0:
                         log.exception("camera render failed (tick %d)", w.tick)
                 else:
-                    self._publish(keys.CAMERA, sensors.camera_message(image))
+                    if image is not None:
+                        self._publish(keys.CAMERA, sensors.camera_message(image))
         events = w.drain_events()
         if self.sim.publish_truth:
             self._publish(keys.TRUTH_STATE, sensors.truth_state(w))

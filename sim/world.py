@@ -115,6 +115,10 @@ class World:
     min_arm_clearance: float = math.inf
     timed_out: bool = False
     mover_walked: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n_movers,) m along each path
+    prev_pose: np.ndarray | None = None  # (3,) platform pose one step ago (a scan's latency looks back to it)
+    wheel_errors: platform_model.WheelErrors | None = None  # systematic odometry errors (sim/errors.py)
+    gyro_drift: float = 0.0  # rad/s/√s random walk of the gyro bias, drawn from drift_rng
+    drift_rng: np.random.Generator | None = None
 
     @classmethod
     def from_scenario(cls, sc: Scenario, rng: np.random.Generator | None = None) -> "World":
@@ -179,10 +183,15 @@ class World:
         c.arm_position_clips += arm_counts.position
         c.arm_invalid_commands += arm_counts.invalid
 
+        p = self.platform
+        self.prev_pose = np.array([p.x, p.y, p.theta])
+        if self.wheel_errors is not None and self.drift_rng is not None and self.gyro_drift > 0.0:
+            bias = self.wheel_errors.gyro_bias + float(self.drift_rng.normal(0.0, self.gyro_drift * math.sqrt(dt)))
+            self.wheel_errors = self.wheel_errors._replace(gyro_bias=bias)
         self.platform, limits = platform_model.step_platform(
             self.platform, self.wheel_cmd, self.t, dt,
             arm_model.arm_com_forward(self.arm.q), self.arm_com_home,
-            platform_model.PlatformNoise.draw(self.rng))
+            platform_model.PlatformNoise.draw(self.rng), self.wheel_errors)
         c.platform_speed_clips += limits.speed + limits.yaw_rate
         c.platform_accel_clips += limits.accel + limits.yaw_acc
 
