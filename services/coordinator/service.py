@@ -11,6 +11,8 @@ resumes only when everything is back.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from services.coordinator.mission import Mission, Observation
@@ -22,6 +24,9 @@ from shared.kinematics import tool_pose
 from shared.runtime import Input, Service, StepContext
 
 # No target (mission done): the arm retracts and the platform has nothing to reach.
+log = logging.getLogger("mobman.coordinator")
+
+UNTRACKED = "pose not trusted"  # stop reason while state/pose.tracking is false
 NO_TARGET_ALPHA = np.array([-1.0, -1.0, 1.0])
 
 
@@ -62,6 +67,8 @@ class Coordinator(Service):
         self.w = np.array([0.1, 0.1, 0.1])  # Mobile, Acquisition, Retract: small, the dynamics decide
         self.stopped_ticks = 0
         self.stop_reason = "starting"
+        self.untracked_waits = 0  # times the mission waited for localization to trust its pose again
+        self.untracked_ticks = 0
         self.last_plan = None
 
     # -- supervisor ------------------------------------------------------------
@@ -72,6 +79,11 @@ class Coordinator(Service):
         stale = ctx.stale()
         if stale:
             return "stale: " + ",".join(stale)
+        pose = ctx.inputs[keys.POSE]
+        if pose is not None and pose.get("tracking") is False:
+            # localization does not trust its pose: no phase advances (no grasp starts), everything
+            # holds still, and the mission resumes where it was once tracking is back
+            return UNTRACKED
         return None
 
     def _weights_message(self, alpha, gamma, d_tar) -> dict:
@@ -104,6 +116,13 @@ class Coordinator(Service):
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
         reason = self._stop_reason(ctx)
+        if (reason == UNTRACKED) != (self.stop_reason == UNTRACKED):
+            if reason == UNTRACKED:
+                self.untracked_waits += 1
+            log.info("tick %s: %s", ctx.tick, "pose not trusted: mission waits" if reason == UNTRACKED
+                     else "pose trusted again: mission resumes")
+        if reason == UNTRACKED:
+            self.untracked_ticks += 1
         pose_msg, joints, gripper, marker = (ctx.inputs[k] for k in self.inputs)
         if reason is not None or any(m is None for m in (pose_msg, joints, gripper, marker)):
             self.stopped_ticks += 1
@@ -162,4 +181,5 @@ class Coordinator(Service):
         return {keys.PLAN: self._plan_message(plan, True, "coordinator step failed")}
 
     def health_extra(self) -> dict:
-        return {"phase": self.mission.phase, "task": self.mission.task, "stopped_ticks": self.stopped_ticks, "stop_reason": self.stop_reason}
+        return {"phase": self.mission.phase, "task": self.mission.task, "stopped_ticks": self.stopped_ticks, "stop_reason": self.stop_reason,
+                "untracked_waits": self.untracked_waits, "untracked_ticks": self.untracked_ticks}

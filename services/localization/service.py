@@ -19,6 +19,7 @@ from shared.runtime import Input, Service, StepContext
 
 from .exceptions import LocalizationError, LocalizationSettingsError, ScanError
 from .lines import map_lines_from_segments
+from .relocalize import distance_field
 from .step import (
     LocalizerParams,
     LocalizerState,
@@ -32,6 +33,8 @@ from .step import (
 log = logging.getLogger("mobman.localization")
 
 DEFAULT_INITIAL_STD = "0.2,0.2,5"  # m, m, deg: the start pose is known to about a hand's width
+# An initial pose known worse than this is searched for over the whole map before the filter starts.
+UNKNOWN_START_STD = (0.5, math.radians(30.0))  # m, rad
 
 
 def parse_on_off(text: str) -> bool:
@@ -82,12 +85,19 @@ class Localization(Service):
         std[2] = math.radians(std[2])
         if args.lost_after_scans < 1:
             raise LocalizationSettingsError(f"--lost-after-scans {args.lost_after_scans}: expected >= 1")
-        self.params = LocalizerParams(lost_after_scans=args.lost_after_scans)
-        self.initial = (pose, std)
-        self.state: LocalizerState = initial_state(pose, std)
+        # The filter's error budget comes from the [sensors] table: on a real robot it describes the
+        # laser and the map as calibrated (bounds, not the values the simulator drew).
+        self.params = LocalizerParams.for_sensors(scenario.sensors, lost_after_scans=args.lost_after_scans)
+        # The correlative matcher sees everything the robot's map has: walls, box edges, pillars.
+        self.field = distance_field(scenario.segments(), scenario.circles(), self.params.match)
+        start_mode = "lost" if (max(std[0], std[1]) > UNKNOWN_START_STD[0] or std[2] > UNKNOWN_START_STD[1]) else "confirming"
+        self.initial = (pose, std, start_mode)
+        self.state: LocalizerState = initial_state(pose, std, start_mode)
         self.laser_updates = bool(args.laser_updates)
         # Dead reckoning beside the filter, on telemetry: what odometry alone would say.
         self.odometry_only: LocalizerState = initial_state(pose, std)
+        self.ticks_not_tracking = 0
+        self.events: dict[str, int] = {}
         self.last_tick: int | None = None
         self.last_scan_seq: int | None = None
         self.last_odom_stamp: float | None = None
@@ -125,7 +135,7 @@ class Localization(Service):
             log.info("clock went back from tick %d to %d: filter re-initialised", self.last_tick, ctx.tick)
             self._drop("clock_restart")
             self.state = initial_state(*self.initial)
-            self.odometry_only = initial_state(*self.initial)
+            self.odometry_only = initial_state(*self.initial[:2])
             self.last_scan_seq = self.last_odom_stamp = None
         self.last_tick = ctx.tick
         odom, scan = self._odom(ctx), self._scan(ctx)
@@ -134,11 +144,11 @@ class Localization(Service):
         if odom is None:
             self._drop("odom_missing")
         try:
-            self.state, report = localize_step(self.state, odom, scan, self.lines, self.params)
+            self.state, report = localize_step(self.state, odom, scan, self.lines, self.params, self.field)
         except ScanError as exc:
             self._drop("bad_scan")
             log.warning("scan dropped: %s", exc)
-            self.state, report = localize_step(self.state, odom, None, self.lines, self.params)
+            self.state, report = localize_step(self.state, odom, None, self.lines, self.params, self.field)
         except (LocalizationError, np.linalg.LinAlgError) as exc:
             # keep the previous estimate rather than publish a broken one
             self._drop("step_error")
@@ -149,6 +159,13 @@ class Localization(Service):
         except (LocalizationError, np.linalg.LinAlgError):
             self._drop("odometry_only_error")
         self.last_report = report
+        if not report.tracking:
+            self.ticks_not_tracking += 1
+        if report.event and report.event not in ("checked", "reloc_failed"):
+            self.events[report.event] = self.events.get(report.event, 0) + 1
+            st = self.state
+            log.info("tick %s: %s -> %s at (%.3f, %.3f, %.1f deg), match score %.2f", ctx.tick, report.event,
+                     report.mode, st.mean[0], st.mean[1], math.degrees(st.mean[2]), st.last_match)
         return self.outputs(report)
 
     def outputs(self, report: StepReport) -> dict[str, dict]:
@@ -172,6 +189,8 @@ class Localization(Service):
             "std_x": float(std[0]), "std_y": float(std[1]), "std_theta": float(std[2]),
             "odom_status": report.odom_status, "scans_without_match": int(st.scans_without_match),
             "inflated": bool(report.inflated), "narrow_gate_m": float(self.params.extraction.narrow_width),
+            "mode": report.mode, "event": report.event, "match_score": float(st.last_match),
+            "nis_mean": float(np.mean(st.nis)) if st.nis else -1.0, "lost_lines": sorted(int(i) for i in st.lost_lines),
         }
         dr = self.odometry_only.mean
         odometry = {"x": float(dr[0]), "y": float(dr[1]), "theta": float(dr[2])}
@@ -185,5 +204,8 @@ class Localization(Service):
             "lines_matched": 0 if rep is None else int(rep.lines_matched),
             "scans_without_match": int(self.state.scans_without_match),
             "filter_counters": dict(self.state.counters),
+            "mode": self.state.mode,
+            "ticks_not_tracking": int(self.ticks_not_tracking),
+            "track_events": dict(self.events),
             "input_drops": dict(self.dropped),
         }

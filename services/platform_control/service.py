@@ -6,6 +6,7 @@ Outputs: ``cmd/wheels`` every tick (zeros while stopped), ``telemetry/platform_c
 
 from __future__ import annotations
 
+import logging
 import math
 
 from services.platform_control.step import (
@@ -18,6 +19,8 @@ from services.platform_control.step import (
 from shared import keys
 from shared.exceptions import SettingsError
 from shared.runtime import Input, Service, StepContext
+
+log = logging.getLogger("mobman.platform_control")
 
 
 class PlatformControl(Service):
@@ -46,6 +49,8 @@ class PlatformControl(Service):
         self.control = ControlSettings(sector_width=math.radians(sector))
         self.state = initial_state()
         self.modes: dict[str, int] = {}
+        self.last_mode = ""
+        self.untracked_stops = 0  # times the platform stopped because the pose was not trusted
 
     def _tick_inputs(self, ctx: StepContext) -> TickInputs:
         return TickInputs(ctx.inputs[keys.POSE], ctx.inputs[keys.SCAN], ctx.inputs[keys.PLAN],
@@ -54,6 +59,12 @@ class PlatformControl(Service):
     def step(self, ctx: StepContext) -> dict[str, dict]:
         result = control_step(self.state, self._tick_inputs(ctx), ctx.dt, self.control, ctx.rng)
         self.state = result.state
+        if (result.mode == "untracked") != (self.last_mode == "untracked"):
+            log.info("tick %s: %s", ctx.tick, "pose not trusted: ramping to a stop" if result.mode == "untracked"
+                     else "pose trusted again: moving")
+            if result.mode == "untracked":
+                self.untracked_stops += 1
+        self.last_mode = result.mode
         self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
         return {keys.CMD_WHEELS: result.wheels, keys.telemetry("platform_control", "state"): result.telemetry}
 
@@ -65,4 +76,5 @@ class PlatformControl(Service):
         return {keys.CMD_WHEELS: result.wheels}
 
     def health_extra(self) -> dict:
-        return {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out}
+        return {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out,
+                "untracked_stops": self.untracked_stops}

@@ -113,7 +113,7 @@ class TickInputs(NamedTuple):
 class TickResult(NamedTuple):
     """state: next ControlState; wheels: the ``cmd/wheels`` payload; telemetry: numbers to plot;
     mode: "run", or why the platform is ramping to a stop ("stale", "nan", "invalid" (empty scan),
-    "stop", "no_target", "error")."""
+    "stop", "no_target", "untracked" (state/pose.tracking false), "error")."""
 
     state: ControlState
     wheels: dict
@@ -159,6 +159,8 @@ def _gate(inputs: TickInputs) -> str | None:
     pose, plan, weights, scan = inputs.pose, inputs.plan, inputs.weights, inputs.scan
     if not _finite(pose["x"], pose["y"], pose["theta"], weights["w_mobile"]):
         return "nan"
+    if pose.get("tracking") is False:
+        return "untracked"  # localization does not trust its pose: driving on it could hit what the map has
     ranges = np.asarray(scan["ranges"], dtype=float)
     if not np.isfinite(ranges).all():
         return "nan"
