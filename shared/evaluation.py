@@ -40,25 +40,40 @@ SOURCES = {
 }
 
 
+# NEES of a consistent 3-dof estimate lies in this band 95 % of the time (chi-square, 3 dof).
+NEES_BAND_3DOF = (0.2158, 9.3484)
+
+
 @dataclass
 class RunRecorder:
     scenario: Scenario
+    seed: int | None = None  # the seed the simulator actually ran (None: the scenario's)
     rows: dict[int, dict] = field(default_factory=dict)
     events: list[dict] = field(default_factory=list)
     last_truth: dict | None = None
     last_plan: dict | None = None
     max_tick: int = -1
     max_qd_ratio: float = 0.0
+    max_cmd_qd_ratio: float = 0.0  # commanded joint speeds (cmd/arm) over the limits, before the sim clips them
+    sim_health: dict = field(default_factory=dict)
     started_wall: float = field(default_factory=time.monotonic)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
-    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS,)
+    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.CMD_ARM, keys.health("sim"))
 
     def on_message(self, key: str, msg: dict) -> None:
         """Bus callback: store only (it runs on a zenoh thread)."""
         with self._lock:
             if key == keys.TRUTH_EVENTS:
                 self.events.append(msg)
+                return
+            if key == keys.health("sim"):
+                self.sim_health = msg
+                return
+            if key == keys.CMD_ARM:
+                qd = np.asarray(msg.get("qd", np.zeros(7)), dtype=float)
+                if np.all(np.isfinite(qd)):
+                    self.max_cmd_qd_ratio = max(self.max_cmd_qd_ratio, float(np.max(np.abs(qd) / VELOCITY_LIMITS)))
                 return
             tick = msg.get("tick")
             if tick is None:
@@ -78,6 +93,9 @@ class RunRecorder:
                 row["_arm_clearance"] = float(msg.get("arm_clearance", math.inf))
             elif key == keys.PLAN:
                 self.last_plan = msg
+            elif key == keys.POSE:
+                row["_tracking"] = bool(msg.get("tracking", True))
+                row["_cov"] = np.asarray(msg.get("cov"), dtype=float).reshape(3, 3)
 
     # -- results -------------------------------------------------------------
     def timeline(self) -> list[dict]:
@@ -88,7 +106,8 @@ class RunRecorder:
                 row = self.rows[k]
                 if "t" not in row:
                     continue
-                out.append({c: row.get(c, "" if c == "phase" else math.nan) for c in TIMELINE_COLUMNS} | {k2: v for k2, v in row.items() if k2.startswith("_")})
+                out.append({c: row.get(c, "" if c == "phase" else math.nan) for c in TIMELINE_COLUMNS}
+                           | {k2: v for k2, v in row.items() if k2.startswith("_")})
                 if row.get("phase") == "done":
                     break  # the mission ends here; ticks until the simulator stops are not part of it
             return out
@@ -119,11 +138,23 @@ class RunRecorder:
         rows = self.timeline()
         truth = self.last_truth or {}
         tasks = self.task_results()
-        errors, heading = [], []
+        errors, heading, nees = [], [], []
+        not_tracking = 0
+        dt = 1.0 / self.scenario.rate
         for r in rows:
             if all(isinstance(r[c], float) and math.isfinite(r[c]) for c in ("true_x", "true_y", "est_x", "est_y")):
                 errors.append(math.hypot(r["true_x"] - r["est_x"], r["true_y"] - r["est_y"]))
                 heading.append(math.degrees(abs(float(wrap_angle(r["true_theta"] - r["est_theta"])))))
+                cov = r.get("_cov")
+                if cov is not None and np.all(np.isfinite(cov)):
+                    e = np.array([r["true_x"] - r["est_x"], r["true_y"] - r["est_y"],
+                                  float(wrap_angle(r["true_theta"] - r["est_theta"]))])
+                    try:
+                        nees.append(float(e @ np.linalg.solve(cov, e)))
+                    except np.linalg.LinAlgError:
+                        pass
+            if r.get("_tracking") is False:
+                not_tracking += 1
         collisions = [e for e in self.events if e.get("kind") == "collision"]
         counters = truth.get("counters", {})
         sim_time = rows[-1]["t"] if rows else 0.0
@@ -136,7 +167,9 @@ class RunRecorder:
         )
         return {
             "scenario": self.scenario.name,
-            "seed": self.scenario.seed,
+            "seed": self.scenario.seed if self.seed is None else self.seed,
+            "scenario_seed": self.scenario.seed,
+            "sensor_profile": self.scenario.sensors.profile,
             "success": success,
             "ended_by": ended_by,
             "tasks": tasks,
@@ -151,6 +184,13 @@ class RunRecorder:
                 "rms_position_error_m": _rms(errors),
                 "max_position_error_m": round(max(errors), 4) if errors else None,
                 "rms_heading_error_deg": _rms(heading),
+                "mean_nees": round(float(np.mean(nees)), 3) if nees else None,
+                "nees_in_95_band": round(float(np.mean([(NEES_BAND_3DOF[0] <= v <= NEES_BAND_3DOF[1]) for v in nees])), 4)
+                if nees else None,
+                "time_not_tracking_s": round(not_tracking * dt, 3),
+            },
+            "lockstep": {
+                "command_timeouts": dict(self.sim_health.get("command_timeouts", {})),
             },
             "final_state": {
                 "v_mps": _finite_or_none(truth.get("v")),
@@ -159,6 +199,8 @@ class RunRecorder:
             },
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
+                "max_commanded_joint_velocity_ratio": round(self.max_cmd_qd_ratio, 4),
+                "arm_accel_clips": int(counters.get("arm_accel_clips", 0)),
                 "joint_limit_violations": int(counters.get("arm_position_clips", 0) + counters.get("arm_velocity_clips", 0)),
                 "sim_counters": counters,
             },

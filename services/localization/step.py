@@ -45,7 +45,8 @@ class LocalizerParams:
     nis_window, nis_quantile: mean normalised innovation squared of the last nis_window accepted lines above the
         chi-square quantile → consistency check.
     check_*: the consistency check every check_every scans: correlative matching within ±check_half_xy,
-        ±check_half_heading; a pose farther than check_moved_* scoring check_margin better → lost.
+        ±check_half_heading; a pose farther than check_moved_* scoring check_margin better, or a score of the
+        estimate below check_min_score → lost.
     confirm_scans: after (re)initialisation, scans with a matched line before the check that confirms tracking.
     reloc_every: scans between relocalization attempts while lost; global_after: local attempts before the
         whole map is searched. reloc_std: standard deviations of the filter after a relocalization.
@@ -63,8 +64,8 @@ class LocalizerParams:
     lost_position_std: float = 0.15
     lost_heading_std: float = math.radians(5.0)
     # --- failing safely (docs/localization.md, "Knowing when it is lost") ---
-    inflate_max_rho_std: float = 0.10
-    inflate_max_heading_std: float = math.radians(5.0)
+    inflate_max_rho_std: float = 0.05
+    inflate_max_heading_std: float = math.radians(3.0)
     line_lost_after: int = 40
     cov_floor_xy: float = 0.0
     cov_floor_theta: float = 0.0
@@ -76,7 +77,8 @@ class LocalizerParams:
     check_half_heading: float = math.radians(60.0)
     check_moved_xy: float = 0.15
     check_moved_heading: float = math.radians(5.0)
-    check_margin: float = 0.08
+    check_margin: float = 0.15
+    check_min_score: float = 0.35
     confirm_scans: int = 5
     reloc_every: int = 4
     global_after: int = 3
@@ -93,8 +95,8 @@ class LocalizerParams:
         sys_alpha = math.radians(cfg.map_rotation) ** 2 / 3.0
         extraction = replace(base, rho_var_floor=base.rho_var_floor + sys_rho,
                              alpha_var_floor=base.alpha_var_floor + sys_alpha)
-        values = dict(extraction=extraction, cov_floor_xy=0.7 * math.sqrt(sys_rho),
-                      cov_floor_theta=0.7 * math.sqrt(sys_alpha),
+        values = dict(extraction=extraction, cov_floor_xy=1.4 * math.sqrt(sys_rho),
+                      cov_floor_theta=1.4 * math.sqrt(sys_alpha),
                       scan_latency=0.5 * (cfg.laser_latency[0] + cfg.laser_latency[1]) + 0.5 * cfg.laser_sweep)
         values.update(overrides)
         return cls(**values)  # type: ignore[arg-type]
@@ -301,8 +303,11 @@ def localize_step(
     if outcome is None:
         outcome = CheckOutcome(mode, "", mean, cov)
     if outcome.event not in ("", "reloc_failed"):
-        # a new start for the window, the streaks and the lost lines (checked, confirmed, lost, relocalized)
-        nis, streak, lost_lines = [], {}, set()
+        # a new start for the innovation window; a lost line stays lost until it is accepted again,
+        # except after a relocalization, which starts everything afresh
+        nis = []
+    if outcome.event in ("relocalized", "lost:check", "lost:score", "lost:no_lines"):
+        streak, lost_lines = {}, set()
     if outcome.event == "relocalized":
         scans_without = 0
     mode, mean, cov = outcome.mode, outcome.mean, outcome.cov
@@ -377,7 +382,7 @@ def _check_track(state: LocalizerState, mean: np.ndarray, cov: np.ndarray, point
              or abs(wrap_angle(best.pose[2] - mean[2])) > params.check_moved_heading)
     if moved and best.score > here + params.check_margin:
         return CheckOutcome("lost", "lost:check", mean, cov, here)
-    if here < mp.min_score:
+    if here < params.check_min_score:
         return CheckOutcome("lost", "lost:score", mean, cov, here)
     if mode == "confirming":
         return CheckOutcome("tracking", "confirmed", mean, cov, here)

@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
 
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
-    recorder = RunRecorder(scenario)
+    recorder = RunRecorder(scenario, seed=seed)
     viewer = None  # --view: the Foxglove viewer, outside `procs` so that its death never ends the mission
     ended_by = "interrupted"
     wall0 = time.monotonic()

@@ -51,8 +51,12 @@ def test_default_scenario_succeeds_in_lockstep(default_run):
     assert m["success"] and m["ended_by"] == "done"
     assert m["collisions"] == 0
     assert all(t["placed"] and t["place_error_m"] <= 0.05 for t in m["tasks"])
-    assert m["limits"]["joint_limit_violations"] == 0 and m["limits"]["max_joint_velocity_ratio"] <= 1.0
-    assert m["localization"]["rms_position_error_m"] < 0.02
+    # the COMMANDED speeds (cmd/arm): the applied ones are clipped by the simulator and could not fail
+    assert m["limits"]["joint_limit_violations"] == 0 and m["limits"]["max_commanded_joint_velocity_ratio"] <= 1.0
+    assert m["sensor_profile"] == "realistic" and m["seed"] == 7
+    loc = m["localization"]
+    assert loc["rms_position_error_m"] <= 0.03 and loc["max_position_error_m"] <= 0.08 and loc["rms_heading_error_deg"] <= 0.5
+    assert loc["time_not_tracking_s"] < 2.0 and loc["mean_nees"] is not None
     for name in ("timeline.csv", "weights.png", "trajectory.png"):
         assert (out / name).stat().st_size > 1000
     assert "SUCCESS" in res.stdout and "router on tcp/127.0.0.1:" in res.stdout
