@@ -125,6 +125,13 @@ def score_pose(field: DistanceField, points: np.ndarray, pose: np.ndarray, sigma
                              np.array([float(pose[2])]), sigma)[0, 0])
 
 
+def inlier_count(field: DistanceField, points: np.ndarray, pose: np.ndarray, within: float) -> int:
+    """How many of the platform-frame points (P, 2) fall within ``within`` [m] of the map at pose (3,)."""
+    c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))
+    world = np.asarray(pose[:2], dtype=float) + points @ np.array([[c, s], [-s, c]])
+    return int((field.lookup(world) < within).sum())
+
+
 def _refine(field: DistanceField, points: np.ndarray, pose: np.ndarray, params: MatchParams) -> tuple[np.ndarray, float]:
     score = score_pose(field, points, pose, params.sigma_fine)
     for step, hstep, half in params.refine:

@@ -45,8 +45,9 @@ class LocalizerParams:
     nis_window, nis_quantile: mean normalised innovation squared of the last nis_window accepted lines above the
         chi-square quantile → consistency check.
     check_*: the consistency check every check_every scans: correlative matching within ±check_half_xy,
-        ±check_half_heading; a pose farther than check_moved_* scoring check_margin better, or a score of the
-        estimate below check_min_score → lost.
+        ±check_half_heading; a pose farther than check_moved_* that puts check_inlier_gain more of the scan's
+        points within check_inlier_distance of the map (at least 8 points), or fewer than check_min_inliers of
+        them at the estimate → lost.
     confirm_scans: after (re)initialisation, scans with a matched line before the check that confirms tracking.
     reloc_every: scans between relocalization attempts while lost; global_after: local attempts before the
         whole map is searched. reloc_std: standard deviations of the filter after a relocalization.
@@ -77,8 +78,9 @@ class LocalizerParams:
     check_half_heading: float = math.radians(60.0)
     check_moved_xy: float = 0.15
     check_moved_heading: float = math.radians(5.0)
-    check_margin: float = 0.15
-    check_min_score: float = 0.35
+    check_inlier_distance: float = 0.08
+    check_inlier_gain: float = 0.05
+    check_min_inliers: float = 0.5
     confirm_scans: int = 5
     reloc_every: int = 4
     global_after: int = 3
@@ -380,9 +382,13 @@ def _check_track(state: LocalizerState, mean: np.ndarray, cov: np.ndarray, point
     best = relocalize.search(map_field, points, mean, params.check_half_xy, params.check_half_heading, mp)
     moved = (np.linalg.norm(best.pose[:2] - mean[:2]) > params.check_moved_xy
              or abs(wrap_angle(best.pose[2] - mean[2])) > params.check_moved_heading)
-    if moved and best.score > here + params.check_margin:
-        return CheckOutcome("lost", "lost:check", mean, cov, here)
-    if here < params.check_min_score:
+    n = points.shape[0]
+    inliers_here = relocalize.inlier_count(map_field, points, mean, params.check_inlier_distance)
+    if moved:
+        gain = relocalize.inlier_count(map_field, points, best.pose, params.check_inlier_distance) - inliers_here
+        if gain >= max(8, params.check_inlier_gain * n):
+            return CheckOutcome("lost", "lost:check", mean, cov, here)
+    if inliers_here < params.check_min_inliers * n:
         return CheckOutcome("lost", "lost:score", mean, cov, here)
     if mode == "confirming":
         return CheckOutcome("tracking", "confirmed", mean, cov, here)

@@ -134,11 +134,13 @@ def test_travel_to_contact_by_hand():
 
 
 def _ranges_with_point(fx, fy, n=181):
-    """A scan (platform at the origin, heading 0) with one return at platform-frame (fx, fy)."""
+    """A scan (platform at the origin, heading 0) with its nearest return at platform-frame (fx, fy); the
+    next beam sees the same thing 1 cm farther (a single-beam return is a speckle, obstacles.despeckle)."""
     ranges = np.full(n, 8.0)
     lx, ly = fx - robot.LASER_MOUNT[0], fy - robot.LASER_MOUNT[1]
     k = int(round((math.atan2(ly, lx) + math.pi / 2) / (math.pi / (n - 1))))
     ranges[k] = math.hypot(lx, ly)
+    ranges[k + 1] = ranges[k] + 0.01
     return ranges, (math.pi / (n - 1)) * k - math.pi / 2
 
 
@@ -182,3 +184,13 @@ def test_bad_dt_stops():
 def test_a_scan_without_beams_stops():
     r = control_step(initial_state(), inputs(ranges=np.empty(0)), DT, S)
     assert r.mode == "invalid" and r.wheels == {"u_left": 0.0, "u_right": 0.0}
+
+
+def test_a_single_beam_speckle_is_no_obstacle_but_two_beams_are():
+    from services.platform_control.obstacles import despeckle
+
+    ranges = np.full(181, 5.0)
+    ranges[40] = 0.8  # dust, a reflection: one beam
+    ranges[100:102] = 1.0  # something two beams wide
+    out = despeckle(ranges, 8.0)
+    assert out[40] == 8.0 and np.all(out[100:102] == 1.0) and np.all(np.delete(out, 40) == np.delete(ranges, 40))
