@@ -9,7 +9,8 @@ service would get, and the truth. The filter under test never sees the drawn err
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 

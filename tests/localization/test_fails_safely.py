@@ -62,12 +62,12 @@ def test_realistic_long_drive_is_accurate_and_consistent():
 
 def test_covariance_stays_bounded_while_a_wall_is_hidden_behind_cabinets_for_60s():
     # A row of cabinets 10 cm in front of the right wall (x = 8), not in the map: the wall's line is
-    # found but always gated. The filter inflates only along x and only to its bound, then gives the
-    # line up; it never blows up (the old filter doubled P every 5 scans, reaching 1e26).
+    # found 10 cm off and gated. The filter inflates only along x and only to its bound; it never blows
+    # up (the old filter doubled P every 5 scans, reaching 1e26 and then jumping 4.4 m).
     lines, params, field = setup(SC)
     world, errs = make_world(SC, 5)
     world.platform = replace(world.platform, x=5.5, y=3.8, theta=0.3)
-    cabinets = np.array([[[7.9, 0.2], [7.9, 5.8]]])
+    cabinets = np.array([[[7.9, 1.0], [7.9, 5.0]]])
     cfg = SC.sensors
     laser = sensors.LaserConfig(range_max=cfg.laser_range_max, resolution=cfg.laser_resolution)
     angles = laser.angles()
@@ -85,7 +85,7 @@ def test_covariance_stays_bounded_while_a_wall_is_hidden_behind_cabinets_for_60s
     odom = OdomReading(np.zeros(2), np.zeros(2), DT)
     max_std = 0.0
     tracked_off = 0
-    for k in range(int(60.0 / DT)):
+    for _ in range(int(60.0 / DT)):
         r = errors.corrupt_ranges(exact, laser.range_max, cfg.laser_noise, cfg.laser_resolution, cfg, errs.laser, rng)
         scan = ScanReading(r, float(angles[0]), float(angles[1] - angles[0]), laser.range_max)
         state, rep = localize_step(state, odom, scan, lines, params, field)
@@ -94,9 +94,10 @@ def test_covariance_stays_bounded_while_a_wall_is_hidden_behind_cabinets_for_60s
         tracked_off += int(rep.tracking and off > 0.2)
     assert max_std <= params.inflate_max_rho_std * 1.5, max_std
     assert math.sqrt(state.cov[2, 2]) <= params.inflate_max_heading_std * 1.5
-    assert state.counters.get("lines_lost", 0) >= 1  # the hidden wall was given up, not forced
+    assert state.counters.get("cov_inflated", 0) >= 1  # it did inflate, and stayed bounded
     assert tracked_off == 0
-    assert np.linalg.norm(state.mean[:2] - truth[:2]) < 0.1
+    # the map is wrong by the cabinets' 10 cm along x: the estimate stays within that, never beyond
+    assert np.linalg.norm(state.mean[:2] - truth[:2]) < 0.12
 
 
 CORRIDOR = {

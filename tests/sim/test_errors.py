@@ -188,7 +188,7 @@ def test_slip_grows_with_acceleration_and_gyro_is_biased():
     base = WheelErrors(np.zeros(2), 0.0, 0.05, 0.004)
     st = SimPlatformState(0.0, 0.0, 0.0)
     calm = []
-    for k in range(200):
+    for _ in range(200):
         noise = PlatformNoise.draw(rng)
         accelerating, _ = step_platform(st, WheelCommand(2.0, 2.0, 0.0), 0.0, 0.05, 0.0, 0.0, noise, base)
         steady_state = replace(st, v=0.5)
