@@ -28,6 +28,7 @@ from .step import (
     StepReport,
     initial_state,
     localize_step,
+    reported_cov,
 )
 
 log = logging.getLogger("mobman.localization")
@@ -170,7 +171,8 @@ class Localization(Service):
 
     def outputs(self, report: StepReport) -> dict[str, dict]:
         st = self.state
-        pose = {"x": float(st.mean[0]), "y": float(st.mean[1]), "theta": float(st.mean[2]), "cov": st.cov,
+        cov = reported_cov(st.cov, self.params)
+        pose = {"x": float(st.mean[0]), "y": float(st.mean[1]), "theta": float(st.mean[2]), "cov": cov,
                 "lines_matched": int(report.lines_matched), "tracking": bool(report.tracking)}
         lines = [
             {
@@ -184,7 +186,7 @@ class Localization(Service):
             }
             for lr in report.lines
         ]
-        std = np.sqrt(np.maximum(np.diag(st.cov), 0.0))
+        std = np.sqrt(np.maximum(np.diag(cov), 0.0))
         filt = {
             "std_x": float(std[0]), "std_y": float(std[1]), "std_theta": float(std[2]),
             "odom_status": report.odom_status, "scans_without_match": int(st.scans_without_match),

@@ -39,8 +39,8 @@ class LocalizerParams:
     inflate_max_rho_std [m], inflate_max_heading_std [rad]: inflation stops when the variance along the
         direction a gated line measures reaches this (bounded inflation).
     line_lost_after: a line gated this many scans in a row is lost: no more inflation, a consistency check.
-    cov_floor_xy [m], cov_floor_theta [rad]: the filter never claims to be better than the errors it cannot
-        average away (map and laser calibration; ``for_sensors``).
+    cov_floor_xy [m], cov_floor_theta [rad]: the published covariance never claims better than the errors the
+        filter cannot average away (map and laser calibration; ``for_sensors``, ``reported_cov``).
     scan_latency [s]: mean age of a scan against the odometry of its tick; the line updates use the pose then.
     nis_window, nis_quantile: mean normalised innovation squared of the last nis_window accepted lines above the
         chi-square quantile → consistency check.
@@ -193,6 +193,14 @@ def _inflate_along(cov: np.ndarray, h: np.ndarray, max_std: float) -> tuple[np.n
     return cov + add * np.outer(h, h), True
 
 
+def reported_cov(cov: np.ndarray, params: LocalizerParams) -> np.ndarray:
+    """The covariance to publish: the filter's own (the random part, which sets its gains) with the position
+    eigenvalues raised to cov_floor_xy² and the heading variance to cov_floor_theta² — the error of the map
+    and the laser's calibration, which no number of scans averages away. Kept out of the filter: a floor
+    inside would make every scan pull the estimate (a jittering pose the arm cannot settle on)."""
+    return _floor_cov(cov, params.cov_floor_xy, params.cov_floor_theta)
+
+
 def _floor_cov(cov: np.ndarray, floor_xy: float, floor_theta: float) -> np.ndarray:
     """Raise the position covariance's eigenvalues to floor_xy² and the heading variance to floor_theta²."""
     if floor_xy <= 0.0 and floor_theta <= 0.0:
@@ -281,7 +289,6 @@ def localize_step(
                 streak.pop(i, None)
         mean = mean + motion
         mean[2] = float(wrap_angle(mean[2]))
-        cov = _floor_cov(cov, params.cov_floor_xy, params.cov_floor_theta)
         newly_lost = False
         for i, n in streak.items():
             if n >= params.line_lost_after and map_field is not None:

@@ -14,7 +14,7 @@ import pytest
 
 from services.localization.lines import map_lines_from_segments
 from services.localization.relocalize import distance_field
-from services.localization.step import LocalizerParams, ScanReading, initial_state, localize_step
+from services.localization.step import LocalizerParams, ScanReading, initial_state, localize_step, reported_cov
 from shared.scenario import DEFAULT_SCENARIO, load_scenario, parse_scenario
 from sim import errors, sensors
 from tests.localization.realdrive import DT, make_world, real_drive
@@ -39,7 +39,7 @@ def run(sc, steps, pose, std, mode="confirming"):
         state, rep = localize_step(state, s.odom, s.scan, lines, params, field)
         e = state.mean - s.truth
         e[2] = math.remainder(e[2], 2 * math.pi)
-        out.append((e, state.cov.copy(), rep))
+        out.append((e, reported_cov(state.cov, params), rep))  # the covariance state/pose carries
     return state, out
 
 
@@ -89,7 +89,7 @@ def test_covariance_stays_bounded_while_a_wall_is_hidden_behind_cabinets_for_60s
         r = errors.corrupt_ranges(exact, laser.range_max, cfg.laser_noise, cfg.laser_resolution, cfg, errs.laser, rng)
         scan = ScanReading(r, float(angles[0]), float(angles[1] - angles[0]), laser.range_max)
         state, rep = localize_step(state, odom, scan, lines, params, field)
-        max_std = max(max_std, math.sqrt(np.linalg.eigvalsh(state.cov[:2, :2]).max()))
+        max_std = max(max_std, math.sqrt(np.linalg.eigvalsh(reported_cov(state.cov, params)[:2, :2]).max()))
         off = np.linalg.norm(state.mean[:2] - truth[:2])
         tracked_off += int(rep.tracking and off > 0.2)
     assert max_std <= params.inflate_max_rho_std * 1.5, max_std
