@@ -39,19 +39,21 @@ def scan_points(ranges: np.ndarray, angle_min: float, angle_increment: float) ->
     return lx + ranges * np.cos(angles), ly + ranges * np.sin(angles)
 
 
-# A return shorter than both neighbours by more than this (plus 3 % of its range) is a speckle: dust,
-# a reflection, a mixed pixel (the LMS291 has about 1 % of them). One beam alone is not an obstacle.
+# A return farther than this (plus 3 % of its range) from both neighbours is a speckle: dust, a
+# reflection (shorter than both), or a mixed pixel on a depth edge (between the two surfaces). The
+# LMS291 has about 1 % of the first and many of the last. One beam alone is not an obstacle.
 SPECKLE_GAP = 0.05  # m
 
 
 def despeckle(ranges: np.ndarray, range_max: float) -> np.ndarray:
-    """ranges (N,) with isolated short returns turned into no-returns (range_max). Thin things seen by a
-    single beam only (under 2 beams wide: 3.5 cm at 2 m with 1° beams) are not kept."""
+    """ranges (N,) with returns isolated in range from both neighbours turned into no-returns (range_max).
+    Thin things seen by a single beam only (under 2 beams wide: 3.5 cm at 2 m with 1° beams) are not
+    kept; a mixed pixel floating in the free space behind an edge is not remembered as an obstacle."""
     r = np.asarray(ranges, dtype=float)
     if r.size < 3:
         return r
     tol = SPECKLE_GAP + 0.03 * r[1:-1]
-    isolated = (r[:-2] - r[1:-1] > tol) & (r[2:] - r[1:-1] > tol)
+    isolated = (np.abs(r[:-2] - r[1:-1]) > tol) & (np.abs(r[2:] - r[1:-1]) > tol) & (r[1:-1] < range_max - 1e-6)
     out = r.copy()
     out[1:-1][isolated] = range_max
     return out
@@ -69,7 +71,6 @@ def scan_to_obstacles(ranges, angle_min: float, angle_increment: float, range_ma
         raise ScanError("scan ranges must be a finite 1-D array")
     if not (angle_increment > 0.0 and math.isfinite(angle_min) and math.isfinite(theta)):
         raise ScanError(f"bad scan geometry: angle_min {angle_min}, increment {angle_increment}, theta {theta}")
-    ranges = despeckle(ranges, range_max)
     px, py = scan_points(ranges, angle_min, angle_increment)
     clearance = np.maximum(np.hypot(px, py) - robot.FOOTPRINT_RADIUS, 0.0)
     clearance[ranges >= range_max - 1e-6] = np.inf  # no return: nothing there

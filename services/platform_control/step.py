@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from services.platform_control.exceptions import ScanError
-from services.platform_control.obstacles import scan_to_obstacles
+from services.platform_control.obstacles import despeckle, scan_to_obstacles
 from shared import keys, robot
 from shared.dynamics import (
     PlatformParams,
@@ -201,7 +201,9 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     d_tar = math.hypot(tx - x, ty - y)
     psi_tar = math.atan2(ty - y, tx - x)
     try:
-        obs = scan_to_obstacles(scan["ranges"], scan["angle_min"], scan["angle_increment"], scan["range_max"],
+        # speckles (dust, reflections, mixed pixels) are no obstacles, and must not be remembered as one
+        ranges = despeckle(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))
+        obs = scan_to_obstacles(ranges, scan["angle_min"], scan["angle_increment"], scan["range_max"],
                                 theta, s.sector_width)
         res = platform_step(state.dyn, theta, psi_tar, d_tar, True, obs.d, obs.psi, dt, s.params, rng)
     except (ScanError, DynamicsError):

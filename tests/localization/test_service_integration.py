@@ -130,7 +130,9 @@ def test_lost_track_shows_on_pose_and_health_and_garbage_is_dropped(bus, launch)
     with log.lock:
         tracking = [log.pose[t]["tracking"] for t in range(20)]
         matched = [log.pose[t]["lines_matched"] for t in range(20)]
-    assert all(tracking[:9]) and not any(tracking[9:]), tracking
+    # not trusted until the start pose is confirmed (5 scans with a matched line, then the map check),
+    # tracking until 5 blind scans, then lost (relocalizing on no returns is impossible)
+    assert not any(tracking[:4]) and all(tracking[4:9]) and not any(tracking[9:]), tracking
     assert min(matched[:5]) >= 2 and max(matched[5:]) == 0
     wait_until(lambda: log.health.get("tracking") is False, timeout=5, what="health/localization tracking false")
     assert log.health["drops"].get("undecodable", 0) >= 1

@@ -192,5 +192,8 @@ def test_a_single_beam_speckle_is_no_obstacle_but_two_beams_are():
     ranges = np.full(181, 5.0)
     ranges[40] = 0.8  # dust, a reflection: one beam
     ranges[100:102] = 1.0  # something two beams wide
+    ranges[120:] = 2.0  # a depth edge 5 m -> 2 m, with a mixed pixel between the surfaces at beam 119
+    ranges[119] = 3.4
     out = despeckle(ranges, 8.0)
-    assert out[40] == 8.0 and np.all(out[100:102] == 1.0) and np.all(np.delete(out, 40) == np.delete(ranges, 40))
+    assert out[40] == 8.0 and out[119] == 8.0
+    assert np.all(np.delete(out, [40, 119]) == np.delete(ranges, [40, 119]))
