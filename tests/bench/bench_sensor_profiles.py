@@ -55,10 +55,11 @@ def main() -> None:
     results: dict = {}
     port = args.port_base
     with tempfile.TemporaryDirectory() as tmp:
-        for sc in args.scenario:
-            for profile in args.profiles:
-                path = with_profile(sc, profile, Path(tmp))
-                for seed in args.seeds:
+        # seed-major: every scenario and profile once before the next seed (a partial campaign covers all)
+        for seed in args.seeds:
+            for sc in args.scenario:
+                for profile in args.profiles:
+                    path = with_profile(sc, profile, Path(tmp)) if seed == args.seeds[0] else Path(tmp) / f"{sc.stem}-{profile}.toml"
                     m = run_once(path, seed, Path(tmp) / f"{sc.stem}-{profile}-{seed}", port)
                     port += 1
                     results.setdefault((sc.name, profile), []).append(m)
@@ -77,7 +78,7 @@ def main() -> None:
             print(f"| {name} | {profile} | 0/{len(runs)} | | | | | | | | |")
             continue
 
-        def col(f):
+        def col(f, ok=ok):
             return np.array([f(m) for m in ok], dtype=float)
 
         t = col(lambda m: m["sim_time_s"])
