@@ -51,7 +51,7 @@ class LocalizerParams:
     confirm_scans: after (re)initialisation, scans with a matched line before the check that confirms tracking.
     reloc_every: scans between relocalization attempts while lost; global_after: local attempts before the
         whole map is searched. reloc_std: standard deviations of the filter after a relocalization.
-    match: the correlative matcher's settings (relocalize.py).
+    match, check_match: the correlative matcher's settings (relocalize.py) for relocalization and for the check.
     Without a map field (``localize_step(..., field=None)``) no check and no relocalization run.
     """
 
@@ -73,7 +73,7 @@ class LocalizerParams:
     scan_latency: float = 0.0
     nis_window: int = 40
     nis_quantile: float = 0.999
-    check_every: int = 20
+    check_every: int = 40
     check_half_xy: float = 1.5
     check_half_heading: float = math.radians(60.0)
     check_moved_xy: float = 0.15
@@ -86,6 +86,7 @@ class LocalizerParams:
     global_after: int = 3
     reloc_std: tuple[float, float, float] = (0.05, 0.05, math.radians(2.0))
     match: MatchParams = MatchParams()
+    check_match: MatchParams = MatchParams(coarse_step=0.2, candidates=3)  # a cheaper search for the check
 
     @classmethod
     def for_sensors(cls, cfg: SensorConfig, **overrides) -> "LocalizerParams":
@@ -384,7 +385,7 @@ def _check_track(state: LocalizerState, mean: np.ndarray, cov: np.ndarray, point
         return CheckOutcome(mode, "", mean, cov)
     if inconsistent:
         counters["nis_inconsistent"] = counters.get("nis_inconsistent", 0) + 1
-    mp = params.match
+    mp = params.check_match
     here = relocalize.score_pose(map_field, relocalize.subsample(points, mp.max_points), mean, mp.sigma_fine)
     best = relocalize.search(map_field, points, mean, params.check_half_xy, params.check_half_heading, mp)
     moved = (np.linalg.norm(best.pose[:2] - mean[:2]) > params.check_moved_xy
