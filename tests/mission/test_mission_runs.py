@@ -98,8 +98,8 @@ def test_same_seed_gives_an_identical_timeline(default_run, tmp_path):
     assert (tmp_path / "again" / "timeline.csv").read_bytes() == (out / "timeline.csv").read_bytes()
 
 
-def successful_run(out: Path, scenario: str) -> dict:
-    """metrics.json of a `mobman run` of a bundled scenario that must succeed without contact."""
+def successful_run(out: Path, scenario: str | Path) -> dict:
+    """metrics.json of a `mobman run` of a bundled scenario (or a file) that must succeed without contact."""
     res = mobman_run(out, "--scenario", str(SCENARIOS / scenario))
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     m = metrics_of(out)
@@ -118,6 +118,15 @@ def test_two_task_scenario_succeeds(tmp_path):
 def test_scenario_with_movers_crossing_the_path_succeeds(tmp_path):
     m = successful_run(tmp_path / "movers", "mover-crossing.toml")
     assert len(m["tasks"]) == 1
+
+
+def test_map_without_the_pillar_and_with_shifted_walls_still_succeeds(tmp_path):
+    # realistic: the world's walls and obstacles are off the map by up to 2 cm and 0.3 degrees, and
+    # here the map lacks the pillar beside the way to the box: the laser must see it, nobody plans with it
+    path = tmp_path / "no-pillar.toml"
+    path.write_text((SCENARIOS / "paper.toml").read_text() + "\n[sensors]\nunmapped_obstacles = [2]\n")
+    m = successful_run(tmp_path / "out", path)
+    assert m["sensor_profile"] == "realistic" and m["localization"]["rms_position_error_m"] <= 0.03
 
 
 BAD_SCENARIOS = {
