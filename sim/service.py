@@ -193,9 +193,10 @@ class Simulator(Process):
             self._render = render_camera
         return self._render
 
-    def _camera_frame(self, render, w: World) -> np.ndarray | None:
+    def _camera_frame(self, render, w: World) -> np.ndarray:
         """The frame to publish now: rendered with the camera's true intrinsics, brightness and extra
-        noise, and ``camera_latency`` frames old (None until the first has come through)."""
+        noise, and ``camera_latency`` frames old (at the start, before that many exist, the oldest one:
+        a frame every camera tick, as without latency)."""
         cfg = self.model
         gain = errors.brightness_gain(cfg, w.t, self.brightness_phase) if cfg.camera_brightness > 0.0 else 1.0
         image = render(w.scenario, w.objects, sensors.camera_pose(w), self.camera_rng,
@@ -203,7 +204,7 @@ class Simulator(Process):
         image = errors.add_pixel_noise(image, cfg.camera_noise, self.camera_rng)
         self.frames.append(image)
         if len(self.frames) <= cfg.camera_latency:
-            return None
+            return self.frames[0]
         return self.frames.pop(0)
 
     def publish_tick(self, mode: str) -> None:
@@ -225,8 +226,7 @@ class Simulator(Process):
                     if self._camera_failures <= 3 or self._camera_failures % 1000 == 0:
                         log.exception("camera render failed (tick %d)", w.tick)
                 else:
-                    if image is not None:
-                        self._publish(keys.CAMERA, sensors.camera_message(image))
+                    self._publish(keys.CAMERA, sensors.camera_message(image))
         events = w.drain_events()
         if self.sim.publish_truth:
             self._publish(keys.TRUTH_STATE, sensors.truth_state(w))
