@@ -31,7 +31,8 @@ class SensorConfig:
     laser_bias [m]: per-unit range bias, drawn once uniformly in ±laser_bias.
     laser_pattern [m]: per-beam fixed range error, drawn once per beam uniformly in ±laser_pattern.
     laser_outliers: fraction of beams per scan that return nothing (range_max) or a spurious short range.
-    laser_mixed_pixels: probability that a beam on a depth edge (> 0.2 m jump) reports a range between the two surfaces.
+    laser_mixed_pixels: probability that a depth edge (> 0.2 m jump between two beams) gives one mixed pixel: a range
+        between the two surfaces on one of the two beams.
     laser_latency [s]: [lo, hi] age of a scan against odometry, drawn per scan.
     laser_sweep [s]: time the mirror takes over the 180° (the first beam is the oldest).
     map_offset [m], map_rotation [deg]: each wall and obstacle of the world differs from the map by up to this.

@@ -115,19 +115,18 @@ def corrupt_ranges(exact: np.ndarray, range_max: float, noise_std: float, resolu
 
 def _mixed_pixels(noisy: np.ndarray, exact: np.ndarray, no_echo: np.ndarray, p: float,
                   rng: np.random.Generator) -> np.ndarray:
-    """A beam whose spot falls on two surfaces (a depth edge to its neighbour) reports, with
-    probability p, a range anywhere between the two: the LMS291's mixed pixels."""
+    """At a depth edge between two beams (both with an echo, ranges more than MIXED_PIXEL_JUMP apart)
+    the spot of one of them straddles the two surfaces: with probability p, one of the two (either,
+    at random) reports a range anywhere between them — the LMS291's mixed pixels. One beam per edge:
+    the 1° beams are wider apart than the spot."""
     out = noisy.copy()
-    left = np.concatenate([exact[1:], exact[-1:]])
-    right = np.concatenate([exact[:1], exact[:-1]])
-    echo_l = np.concatenate([~no_echo[1:], [False]])
-    echo_r = np.concatenate([[False], ~no_echo[:-1]])
-    jump_l = echo_l & (np.abs(left - exact) > MIXED_PIXEL_JUMP)
-    jump_r = echo_r & (np.abs(right - exact) > MIXED_PIXEL_JUMP)
-    edge = ~no_echo & (jump_l | jump_r) & (rng.random(exact.shape) < p)
-    other = np.where(jump_l, left, right)
-    u = rng.random(exact.shape)
-    out[edge] = exact[edge] + u[edge] * (other[edge] - exact[edge])
+    a, b = exact[:-1], exact[1:]
+    edge = ~no_echo[:-1] & ~no_echo[1:] & (np.abs(b - a) > MIXED_PIXEL_JUMP) & (rng.random(a.shape) < p)
+    right = rng.random(a.shape) < 0.5  # which of the two beams straddles
+    u = rng.random(a.shape)
+    idx = np.nonzero(edge)[0]
+    beam = np.where(right[idx], idx + 1, idx)
+    out[beam] = a[idx] + u[idx] * (b[idx] - a[idx])
     return out
 
 

@@ -98,8 +98,10 @@ def test_mixed_pixels_at_depth_edges_only():
     scans = np.array([errors.corrupt_ranges(exact, 8.0, 0.0, 0.001, cfg, lasers, rng) for _ in range(400)])
     between = (scans > 2.01) & (scans < 3.99)
     assert not between[:, :89].any() and not between[:, 91:].any()
-    rate = between[:, 89:91].mean()
-    assert 0.4 < rate < 0.6, rate  # laser_mixed_pixels = 0.5 per edge beam
+    assert not np.any(between[:, 89] & between[:, 90])  # one beam per edge
+    rate = between[:, 89:91].any(axis=1).mean()
+    assert 0.4 < rate < 0.6, rate  # laser_mixed_pixels = 0.5 per edge
+    assert 0.3 < between[:, 89].mean() / rate < 0.7  # either beam
 
 
 def test_scan_latency_and_sweep_from_a_turning_base():
