@@ -62,8 +62,8 @@ class LocalizerParams:
     inflate_factor: float = 2.0
     lost_after_scans: int = 20
     odom_wrap_span: float = DISTANCE_WRAP_SPAN
-    lost_position_std: float = 0.15
-    lost_heading_std: float = math.radians(5.0)
+    lost_position_std: float = 0.3
+    lost_heading_std: float = math.radians(10.0)
     # --- failing safely (docs/localization.md, "Knowing when it is lost") ---
     inflate_max_rho_std: float = 0.05
     inflate_max_heading_std: float = math.radians(3.0)
