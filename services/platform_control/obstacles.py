@@ -39,6 +39,26 @@ def scan_points(ranges: np.ndarray, angle_min: float, angle_increment: float) ->
     return lx + ranges * np.cos(angles), ly + ranges * np.sin(angles)
 
 
+# A return farther than this (plus 3 % of its range) from both neighbours is a speckle: dust, a
+# reflection (shorter than both), or a mixed pixel on a depth edge (between the two surfaces). The
+# LMS291 has about 1 % of the first and many of the last. One beam alone is not an obstacle.
+SPECKLE_GAP = 0.05  # m
+
+
+def despeckle(ranges: np.ndarray, range_max: float) -> np.ndarray:
+    """ranges (N,) with returns isolated in range from both neighbours turned into no-returns (range_max).
+    Thin things seen by a single beam only (under 2 beams wide: 3.5 cm at 2 m with 1° beams) are not
+    kept; a mixed pixel floating in the free space behind an edge is not remembered as an obstacle."""
+    r = np.asarray(ranges, dtype=float)
+    if r.size < 3:
+        return r
+    tol = SPECKLE_GAP + 0.03 * r[1:-1]
+    isolated = (np.abs(r[:-2] - r[1:-1]) > tol) & (np.abs(r[2:] - r[1:-1]) > tol) & (r[1:-1] < range_max - 1e-6)
+    out = r.copy()
+    out[1:-1][isolated] = range_max
+    return out
+
+
 def scan_to_obstacles(ranges, angle_min: float, angle_increment: float, range_max: float, theta: float,
                       sector_width: float = math.radians(5.0)) -> Obstacles:
     """Obstacles (one per sector of beams, see module docstring) from a scan taken at heading theta.

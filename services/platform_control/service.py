@@ -7,6 +7,7 @@ and with the route layer on (``--route on``, the default) ``plan/route`` (route.
 
 from __future__ import annotations
 
+import logging
 import math
 
 from services.platform_control.route import RouteFollower, guided_step
@@ -20,6 +21,8 @@ from services.platform_control.step import (
 from shared import keys, processes
 from shared.exceptions import SettingsError
 from shared.runtime import Input, Service, StepContext
+
+log = logging.getLogger("mobman.platform_control")
 
 
 class PlatformControl(Service):
@@ -57,6 +60,8 @@ class PlatformControl(Service):
             if settings.scenario is None:
                 raise SettingsError("--route on needs the map: the run's scenario (--scenario)")
             self.router = RouteFollower(settings.scenario)
+        self.last_mode = ""
+        self.untracked_stops = 0  # times the platform stopped because the pose was not trusted
 
     def _tick_inputs(self, ctx: StepContext) -> TickInputs:
         return TickInputs(ctx.inputs[keys.POSE], ctx.inputs[keys.SCAN], ctx.inputs[keys.PLAN],
@@ -66,6 +71,12 @@ class PlatformControl(Service):
         result = guided_step(self.router, self.state, self._tick_inputs(ctx), ctx.dt, self.control, ctx.rng,
                              ctx.stamp)
         self.state = result.state
+        if (result.mode == "untracked") != (self.last_mode == "untracked"):
+            log.info("tick %s: %s", ctx.tick, "pose not trusted: ramping to a stop" if result.mode == "untracked"
+                     else "pose trusted again: moving")
+            if result.mode == "untracked":
+                self.untracked_stops += 1
+        self.last_mode = result.mode
         self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
         # plan/route first: it is on its way before the wheels let the simulator step
         out = {keys.ROUTE: self.router.message()} if self.router is not None else {}
@@ -80,7 +91,8 @@ class PlatformControl(Service):
         return {keys.CMD_WHEELS: result.wheels}
 
     def health_extra(self) -> dict:
-        extra = {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out}
+        extra = {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out,
+                 "untracked_stops": self.untracked_stops}
         if self.router is not None:
             extra.update(route_status=self.router.status, recoveries=self.router.recoveries_total,
                          replans=self.router.replans)

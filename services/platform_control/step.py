@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from services.platform_control.exceptions import ScanError
-from services.platform_control.obstacles import scan_to_obstacles
+from services.platform_control.obstacles import despeckle, scan_to_obstacles
 from shared import keys, robot
 from shared.dynamics import (
     PlatformParams,
@@ -113,7 +113,7 @@ class TickInputs(NamedTuple):
 class TickResult(NamedTuple):
     """state: next ControlState; wheels: the ``cmd/wheels`` payload; telemetry: numbers to plot;
     mode: "run", or why the platform is ramping to a stop ("stale", "nan", "invalid" (empty scan),
-    "stop", "no_target", "error")."""
+    "stop", "no_target", "untracked" (state/pose.tracking false), "error")."""
 
     state: ControlState
     wheels: dict
@@ -159,6 +159,8 @@ def _gate(inputs: TickInputs) -> str | None:
     pose, plan, weights, scan = inputs.pose, inputs.plan, inputs.weights, inputs.scan
     if not _finite(pose["x"], pose["y"], pose["theta"], weights["w_mobile"]):
         return "nan"
+    if pose.get("tracking") is False:
+        return "untracked"  # localization does not trust its pose: driving on it could hit what the map has
     ranges = np.asarray(scan["ranges"], dtype=float)
     if not np.isfinite(ranges).all():
         return "nan"
@@ -207,7 +209,9 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     if guide is not None:
         psi_tar, d_tar = guide.psi_tar, guide.d_tar
     try:
-        obs = scan_to_obstacles(scan["ranges"], scan["angle_min"], scan["angle_increment"], scan["range_max"],
+        # speckles (dust, reflections, mixed pixels) are no obstacles, and must not be remembered as one
+        ranges = despeckle(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))
+        obs = scan_to_obstacles(ranges, scan["angle_min"], scan["angle_increment"], scan["range_max"],
                                 theta, s.sector_width)
         res = platform_step(state.dyn, theta, psi_tar, d_tar, True, obs.d, obs.psi, dt, s.params, rng)
     except (ScanError, DynamicsError):
