@@ -1,7 +1,7 @@
 """Geometry of the green marker band and of the pre-grasp pose. Pure math, no I/O.
 
 The marker is a band of height ``MARKER_BAND_HEIGHT`` around a vertical cylindrical object
-(``radius``), centred ``MARKER_HEIGHT_FRACTION * height`` above the object's base. Seen from a
+(``radius``), centred ``shared.robot.marker_height(height)`` above the object's base. Seen from a
 camera, the visible part of the band is bounded by the arc of its top edge between the two
 silhouette tangents and the arc of its bottom edge: ``visible_band_outline`` returns exactly
 that outline (sampled), which both the simulated camera (rendering) and the visual servo
@@ -17,7 +17,7 @@ import numpy as np
 
 from shared.exceptions import GeometryError
 from shared.geometry import invert, transform
-from shared.robot import MARKER_BAND_HEIGHT, MARKER_HEIGHT_FRACTION, PREGRASP_STANDOFF
+from shared.robot import MARKER_BAND_HEIGHT, PREGRASP_STANDOFF, marker_height
 
 ARC_SAMPLES = 33  # points per visible arc: chord error r(1-cos(pi/64)) < 0.1 mm for r <= 0.1 m
 
@@ -36,7 +36,7 @@ class ImagePolygonStats(NamedTuple):
 def marker_centre(base, height: float) -> np.ndarray:
     """Marker centre (3,) in the world: on the object's axis at band mid-height (the grasp point)."""
     base = np.asarray(base, dtype=float)
-    return base + np.array([0.0, 0.0, MARKER_HEIGHT_FRACTION * height])
+    return base + np.array([0.0, 0.0, marker_height(height)])
 
 
 def visible_arc_angles(axis_xy, radius: float, eye_xy, samples: int = ARC_SAMPLES) -> np.ndarray:

@@ -112,6 +112,22 @@ def camera_in_tool() -> np.ndarray:
 # from any horizontal approach direction, so the marker needs no orientation in the scenario.
 MARKER_BAND_HEIGHT = 0.04  # m, height of the green band (a bottle label)
 MARKER_HEIGHT_FRACTION = 0.5  # band centre at this fraction of the object height: the grasp height
+# ... but never so low that a horizontal side grasp drags the wrist (capsule radius 0.055 m) and the
+# gripper over the surface the object stands on: the band (and the grasp) sits at least this high
+# above the object's base, as long as the fingers keep GRASP_TOP_MARGIN below the object's top.
+SIDE_GRASP_MIN_HEIGHT = 0.075  # m: wrist capsule 0.055 m + 2 cm
+GRASP_TOP_MARGIN = 0.02  # m, tool centre point at least this far below the object's top
+
+
+def marker_height(object_height: float) -> float:
+    """Height (m) of the marker band's centre above an object's base: where it is side-grasped.
+
+    Half the height for tall objects (the paper's bottle: 0.125 m of 0.25 m); for short ones
+    (under 0.15 m) raised to SIDE_GRASP_MIN_HEIGHT so the wrist and the gripper clear the surface,
+    but kept GRASP_TOP_MARGIN below the top (docs/arm.md §7).
+    """
+    half = MARKER_HEIGHT_FRACTION * object_height
+    return max(half, min(SIDE_GRASP_MIN_HEIGHT, object_height - GRASP_TOP_MARGIN))
 # Pre-grasp pose of the visual servo: the tool point this far before the object's axis, on the
 # horizontal line through the marker centre; the coordinator then moves the tool this far forward.
 PREGRASP_STANDOFF = 0.10  # m

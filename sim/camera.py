@@ -11,8 +11,8 @@ What is drawn (docs/perception.md has the colours and why):
   place box;
 * circle obstacles as shaded vertical cylinders (pillars);
 * graspable objects as bluish cylinders with a white cap and the **green marker band**
-  (``shared.robot.MARKER_BAND_HEIGHT`` high, centred at ``MARKER_HEIGHT_FRACTION`` of the
-  object height), whose outline comes from ``shared.marker_geometry`` — the model
+  (``shared.robot.MARKER_BAND_HEIGHT`` high, centred ``shared.robot.marker_height(height)``
+  above the base), whose outline comes from ``shared.marker_geometry`` — the model
   perception derives its desired features from;
 * a slight optical blur and Gaussian pixel noise from the caller's seeded generator.
 

@@ -73,8 +73,10 @@ class ArmConfig:
     obstacles: WorldObstacles = field(default_factory=lambda: no_obstacles(floor=True))
     obstacle_cutoff: float = 0.6
     link_points: tuple[LinkPoint, ...] = DEFAULT_LINK_POINTS
-    link_activation: float = 0.10
-    link_gain: float = 2.0
+    # 5 cm, not 10: a band the link points sit in at a grasp makes the soft link task fight the
+    # tool task and stop the reach short (2-3 cm for a can on a table, docs/arm.md §4).
+    link_activation: float = 0.05
+    link_gain: float = 4.0
     link_speed_max: float = 0.2
     link_weight: float = 0.5
     w_floor: float = 0.01

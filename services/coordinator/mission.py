@@ -135,7 +135,7 @@ class Mission:
         return self.scenario.object(self.scenario.tasks[self.task].pick)
 
     def _grasp_height(self) -> float:
-        return robot.MARKER_HEIGHT_FRACTION * self._object().height
+        return robot.marker_height(self._object().height)
 
     def _plan_pick(self, obs: Observation) -> None:
         obj = self._object()
