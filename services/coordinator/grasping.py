@@ -27,6 +27,7 @@ STAND_CANDIDATES = 72  # directions tried around the target (every 5 degrees)
 STAND_DISTANCE_MAX = 0.92  # m, the farthest stand point tried (a wide place box needs more room)
 OPEN_CLEARANCE = 1.2  # m, clearance beyond this counts as open floor
 OPENNESS_WEIGHT = 2.0  # m of driving worth one metre of clearance
+AVOID_SEPARATION = 0.30  # m, a retry stands at least this far from the stand points already tried
 PLACE_DROP = 0.015  # m, the object is released this far above the place surface
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
 
@@ -55,16 +56,20 @@ def clearance(sc: Scenario, p_xy, ignore_around=None) -> float:
     return best
 
 
-def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE) -> np.ndarray:
+def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, avoid=()) -> np.ndarray:
     """The best clear floor point at ``distance`` from the target, seen from ``from_xy``.
 
-    Best: short to drive to, and open (clearance counts up to OPEN_CLEARANCE), so
+    Best: short to drive to, and open (clearance counts up to OPENNESS_WEIGHT), so
     the platform is not sent into a pocket between obstacles it cannot settle in.
     When no direction is clear at ``distance``, farther rings are tried up to
-    STAND_DISTANCE_MAX. Raises NoStandPoint when every one is blocked.
+    STAND_DISTANCE_MAX. ``avoid``: stand points already tried (a retry); a point
+    within AVOID_SEPARATION of one is taken only when no other is clear. Raises
+    NoStandPoint when every one is blocked: the target cannot be reached at all.
     """
     target = np.asarray(target_xy, dtype=float)[:2]
     start = np.asarray(from_xy, dtype=float)[:2]
+    tried = [np.asarray(a, dtype=float)[:2] for a in avoid]
+    fallback = None
     for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.02):
         best, best_cost = None, math.inf
         for k in range(STAND_CANDIDATES):
@@ -74,10 +79,16 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
                 continue
             openness = min(clearance(sc, p, ignore_around=target), OPEN_CLEARANCE)
             cost = float(np.linalg.norm(p - start)) - OPENNESS_WEIGHT * openness
+            if any(float(np.linalg.norm(p - q)) < AVOID_SEPARATION for q in tried):
+                if fallback is None or cost < fallback[1]:
+                    fallback = (p, cost)
+                continue
             if cost < best_cost:
                 best, best_cost = p, cost
         if best is not None:
             return best
+    if fallback is not None:
+        return fallback[0]  # only tried points are clear: the same again beats giving up
     raise NoStandPoint(f"no clear stand point within {STAND_DISTANCE_MAX} m of {target.tolist()}")
 
 

@@ -16,9 +16,16 @@ retract, approach the place, place, next):
 
 The top-level weights (Eq. 3-7) come from the distance to the platform target
 alone; the phases only choose the targets, as in the paper (§V-B: "a new
-target is given"). A marker that is never seen, a servo that does not
-converge, or a grasp that does not hold is retried ``max_retries`` times; then
-the task is reported failed and the mission goes on.
+target is given"). No phase waits forever: every phase has a time-out, and
+approach and transport (the long ones) also a progress check (the platform's
+distance to its stand point plus the tool's to its target must shrink by
+PROGRESS_STEP every STALL_S). A marker that is never seen, a servo that does
+not converge, a grasp that does not hold or an approach that stalls is
+retried ``max_retries`` times from a different stand point; a place that
+stalls is retried from a different place stand point. Then the task is
+reported failed with a code (``TaskRecord.failure``, docs/coordinator.md) and
+the mission goes on. Every phase change is recorded with its reason
+(``Mission.transitions``; the service logs them).
 """
 
 from __future__ import annotations
@@ -51,7 +58,21 @@ LIFT_TIMEOUT_S = 4.0
 RELEASE_OPEN_FRACTION = 0.8
 RELEASE_TIMEOUT_S = 3.0
 WITHDRAW_TIMEOUT_S = 4.0
+APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
+TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
+STALL_S = 20.0  # approach / transport: no progress this long is a stall (a person may block the way a while)
+PROGRESS_STEP = 0.02  # m, what counts as progress in STALL_S
 MAX_RETRIES = 2
+
+# TaskRecord.failure codes (docs/coordinator.md, docs/outputs.md tasks[].failure)
+MARKER_NOT_SEEN = "marker_not_seen"
+MARKER_LOST = "marker_lost"
+SERVO_TIMEOUT = "timeout"
+GRASP_MISSED = "grasp_missed"
+GRASP_SLIPPED = "grasp_slipped"
+UNREACHABLE = "unreachable_stand_point"
+APPROACH_STALLED = "timeout"
+PLACE_BLOCKED = "place_blocked"
 
 
 class Observation(NamedTuple):
@@ -86,13 +107,30 @@ class Plan(NamedTuple):
 
 @dataclass
 class TaskRecord:
+    """How a task went. failed: why it failed (text) or None; failure: the code (see above);
+    attempts: pick attempts started (1 + retries); place_attempts: place stand points tried."""
+
     pick: str
     picked: bool = False
     placed: bool = False
     failed: str | None = None
+    failure: str | None = None
     retries: int = 0
+    attempts: int = 0
+    place_attempts: int = 0
     t_picked_s: float | None = None
     t_placed_s: float | None = None
+    t_arrived_s: float | None = None  # first time the tool reached the pre-grasp (the platform has arrived)
+
+
+class Transition(NamedTuple):
+    """A phase change: time [s], task index, from and to phase, why."""
+
+    t: float
+    task: int
+    old: str
+    new: str
+    reason: str
 
 
 @dataclass
@@ -115,6 +153,10 @@ class Mission:
     _close: bool = False
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
+    _progress: tuple[float, float] | None = None  # (time of the last progress, best measure so far)
+    _tried_stands: list[np.ndarray] = field(default_factory=list)
+    _tried_place_stands: list[np.ndarray] = field(default_factory=list)
+    transitions: list[Transition] = field(default_factory=list)
 
     def __post_init__(self):
         self.records = [TaskRecord(t.pick) for t in self.scenario.tasks]
@@ -122,11 +164,27 @@ class Mission:
             self.phase = "done"
 
     # -- helpers -------------------------------------------------------------
-    def _enter(self, phase: str, t: float) -> None:
+    def _enter(self, phase: str, t: float, reason: str) -> None:
+        self.transitions.append(Transition(t, self.task, self.phase, phase, reason))
         self.phase = phase
         self._entered = t
         self._aligned_since = None
         self._unseen_since = None
+        self._progress = None
+        self._settle_ref = None
+
+    def _stalled(self, obs: Observation, platform_target: np.ndarray | None, tool_target: np.ndarray | None) -> bool:
+        """No progress for STALL_S: the platform's distance to its target plus the tool's to its own
+        has not shrunk by PROGRESS_STEP (the progress check of the long phases)."""
+        measure = 0.0
+        if platform_target is not None:
+            measure += float(np.linalg.norm(obs.pose[:2] - platform_target))
+        if tool_target is not None:
+            measure += grasping.pose_distance(obs.tool, tool_target)[0]
+        if self._progress is None or measure <= self._progress[1] - PROGRESS_STEP:
+            self._progress = (obs.t, measure)
+            return False
+        return obs.t - self._progress[0] >= STALL_S
 
     def _since(self, t: float) -> float:
         return t - self._entered
@@ -137,46 +195,69 @@ class Mission:
     def _grasp_height(self) -> float:
         return robot.marker_height(self._object().height)
 
-    def _plan_pick(self, obs: Observation) -> None:
+    def _plan_pick(self, obs: Observation) -> bool:
+        """Stand point, grasp and pre-grasp for the task's object, from a stand point not tried yet
+        for this task; False (the task failed: unreachable) when there is none at all."""
         obj = self._object()
         grasp_point = obj.position + np.array([0.0, 0.0, self._grasp_height()])
-        self._stand = grasping.stand_point(self.scenario, obj.position[:2], obs.pose[:2])
+        try:
+            self._stand = grasping.stand_point(self.scenario, obj.position[:2], obs.pose[:2], avoid=self._tried_stands)
+        except grasping.NoStandPoint as e:
+            self._fail(obs, UNREACHABLE, str(e))
+            return False
+        self._tried_stands.append(self._stand)
+        self.records[self.task].attempts += 1
         self._grasp = grasping.grasp_pose(grasp_point, self._stand)
         self._pregrasp = grasping.pregrasp_pose(self._grasp)
         self._tool_target = self._pregrasp
         self._close = False
+        return True
 
-    def _plan_place(self, obs: Observation) -> None:
+    def _plan_place(self, obs: Observation) -> bool:
+        """Place stand point (not tried yet for this task) and place pose; False (failed) when there is none."""
         place = self.scenario.tasks[self.task].place
-        self._place_stand = grasping.stand_point(self.scenario, place[:2], obs.pose[:2])
+        try:
+            self._place_stand = grasping.stand_point(self.scenario, place[:2], obs.pose[:2], avoid=self._tried_place_stands)
+        except grasping.NoStandPoint as e:
+            self._fail(obs, UNREACHABLE, f"place: {e}")
+            return False
+        self._tried_place_stands.append(self._place_stand)
+        self.records[self.task].place_attempts += 1
         self._place = grasping.place_pose(place, self._grasp_height(), self._place_stand)
         self._tool_target = self._place
+        return True
 
-    def _retry(self, obs: Observation, why: str) -> None:
+    def _start_pick(self, obs: Observation, reason: str) -> None:
+        if self._plan_pick(obs):
+            self._enter("approach", obs.t, reason)
+
+    def _retry(self, obs: Observation, why: str, code: str) -> None:
         rec = self.records[self.task]
         rec.retries += 1
         if rec.retries > self.max_retries:
-            rec.failed = why
-            self._next_task(obs)
+            self._fail(obs, code, why)
             return
-        self._plan_pick(obs)
-        self._enter("approach", obs.t)
+        self._start_pick(obs, f"retry {rec.retries}/{self.max_retries} from another stand point: {why}")
 
-    def _next_task(self, obs: Observation) -> None:
+    def _fail(self, obs: Observation, code: str, why: str) -> None:
+        rec = self.records[self.task]
+        rec.failed, rec.failure = why, code
+        self._next_task(obs, f"task failed ({code}): {why}")
+
+    def _next_task(self, obs: Observation, reason: str) -> None:
         self.task += 1
         self._close = False
+        self._tried_stands, self._tried_place_stands = [], []
         if self.task >= len(self.scenario.tasks):
-            self._enter("done", obs.t)
+            self._enter("done", obs.t, reason + "; no task left")
             return
-        self._plan_pick(obs)
-        self._enter("approach", obs.t)
+        self._start_pick(obs, reason + "; next task")
 
     # -- the step -----------------------------------------------------------
     def update(self, obs: Observation) -> Plan:
         if not self._started and self.phase != "done":
             self._started = True
-            self._plan_pick(obs)
-            self._enter("approach", obs.t)
+            self._start_pick(obs, "mission start")
         if obs.marker_visible:
             self._marker_seen_at = obs.t
         getattr(self, f"_phase_{self.phase}")(obs)
@@ -207,63 +288,85 @@ class Mission:
     def _phase_approach(self, obs: Observation) -> None:
         if not self._acquired(obs, self._pregrasp, PREGRASP_TOL):
             self._unseen_since = None
+            if self._since(obs.t) >= APPROACH_TIMEOUT_S:
+                self._retry(obs, f"approach: pre-grasp not reached in {APPROACH_TIMEOUT_S:.0f} s", APPROACH_STALLED)
+            elif self._stalled(obs, self._stand, self._pregrasp):
+                self._retry(obs, f"approach: no progress toward the stand point and pre-grasp in {STALL_S:.0f} s", APPROACH_STALLED)
             return
+        rec = self.records[self.task]
+        if rec.t_arrived_s is None:
+            rec.t_arrived_s = obs.t
         if obs.marker_visible:
-            self._enter("servo", obs.t)
+            self._enter("servo", obs.t, "at the pre-grasp, marker in view")
             return
         if self._unseen_since is None:
             self._unseen_since = obs.t
         elif obs.t - self._unseen_since >= MARKER_UNSEEN_S:
-            self._retry(obs, "marker never seen")
+            self._retry(obs, "marker never seen", MARKER_NOT_SEEN)
 
     def _phase_servo(self, obs: Observation) -> None:
         if self._marker_seen_at is None or obs.t - self._marker_seen_at >= MARKER_LOST_S:
-            self._retry(obs, "marker lost during the visual servo")
+            self._retry(obs, "marker lost during the visual servo", MARKER_LOST)
             return
         if obs.marker_visible and obs.marker_aligned:
             if self._aligned_since is None:
                 self._aligned_since = obs.t
             elif obs.t - self._aligned_since >= ALIGNED_HOLD_S:
                 self._tool_target = grasping.offset_along_approach(obs.tool, robot.PREGRASP_STANDOFF)
-                self._enter("reach", obs.t)
+                self._enter("reach", obs.t, f"marker aligned for {ALIGNED_HOLD_S} s")
                 return
         else:
             self._aligned_since = None
         if self._since(obs.t) >= SERVO_TIMEOUT_S:
-            self._retry(obs, "visual servo did not converge")
+            self._retry(obs, "visual servo did not converge", SERVO_TIMEOUT)
 
     def _phase_reach(self, obs: Observation) -> None:
         dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
         if dp <= REACH_TOL or self._since(obs.t) >= REACH_TIMEOUT_S:
             self._close = True
-            self._enter("close", obs.t)
+            why = "grasp point reached" if dp <= REACH_TOL else f"reach time-out ({REACH_TIMEOUT_S} s, {100 * dp:.1f} cm short)"
+            self._enter("close", obs.t, why)
 
     def _phase_close(self, obs: Observation) -> None:
         rec = self.records[self.task]
         if obs.holding == rec.pick:
             rec.picked, rec.t_picked_s = True, obs.t
             self._tool_target = grasping.lifted(self._tool_target)
-            self._enter("lift", obs.t)
+            self._enter("lift", obs.t, "object held")
         elif self._since(obs.t) >= CLOSE_TIMEOUT_S:
             self._close = False
-            self._retry(obs, "grasp did not hold")
+            self._retry(obs, "grasp did not hold", GRASP_MISSED)
 
     def _phase_lift(self, obs: Observation) -> None:
         dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
+        if obs.holding != self.records[self.task].pick:
+            self._close = False
+            self._fail(obs, GRASP_SLIPPED, "object slipped out during the lift")
+            return
         if dp <= LIFT_TOL or self._since(obs.t) >= LIFT_TIMEOUT_S:
-            self._plan_place(obs)
-            self._enter("transport", obs.t)
+            if self._plan_place(obs):
+                self._enter("transport", obs.t, "lifted" if dp <= LIFT_TOL else f"lift time-out ({LIFT_TIMEOUT_S} s)")
 
     def _phase_transport(self, obs: Observation) -> None:
         rec = self.records[self.task]
         if obs.holding != rec.pick:
-            rec.failed = "object dropped during transport"
             self._close = False
-            self._next_task(obs)
+            self._fail(obs, GRASP_SLIPPED, "object dropped during transport")
             return
         if self._acquired(obs, self._place, PLACE_TOL) or self._settled_near(obs, self._place, PLACE_SETTLED_TOL):
             self._close = False
-            self._enter("release", obs.t)
+            self._enter("release", obs.t, "object over the place")
+            return
+        timed_out = self._since(obs.t) >= TRANSPORT_TIMEOUT_S
+        if timed_out or self._stalled(obs, self._place_stand, self._place):
+            why = f"time-out ({TRANSPORT_TIMEOUT_S:.0f} s)" if timed_out else f"no progress in {STALL_S:.0f} s"
+            dp, _ = grasping.pose_distance(obs.tool, self._place)
+            why = f"place not reached: {why}, object {100 * dp:.1f} cm from its place pose"
+            if rec.place_attempts > self.max_retries:
+                self._close = False  # the object is let go where it is: a stated failure, not a wait
+                self._fail(obs, PLACE_BLOCKED, why)
+            elif self._plan_place(obs):
+                self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
 
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None
@@ -272,12 +375,15 @@ class Mission:
             rec.placed = obs.holding is None
             rec.t_placed_s = obs.t
             self._tool_target = grasping.offset_along_approach(self._place, -1.5 * robot.PREGRASP_STANDOFF)
-            self._enter("withdraw", obs.t)
+            self._enter("withdraw", obs.t, "gripper open" if opened else f"release time-out ({RELEASE_TIMEOUT_S} s)")
 
     def _phase_withdraw(self, obs: Observation) -> None:
         dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
         if dp <= LIFT_TOL or self._since(obs.t) >= WITHDRAW_TIMEOUT_S:
-            self._next_task(obs)
+            rec = self.records[self.task]
+            if not rec.placed and rec.failure is None:
+                rec.failed, rec.failure = "the object was still held after the release", PLACE_BLOCKED
+            self._next_task(obs, "withdrawn" if dp <= LIFT_TOL else f"withdraw time-out ({WITHDRAW_TIMEOUT_S} s)")
 
     def _phase_done(self, obs: Observation) -> None:
         pass

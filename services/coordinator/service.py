@@ -97,7 +97,9 @@ class Coordinator(Service):
             "stop": stop,
             "stop_reason": reason or "",
             "tasks": [
-                {"pick": r.pick, "picked": r.picked, "placed": r.placed, "failed": r.failed or "", "retries": r.retries}
+                {"pick": r.pick, "picked": r.picked, "placed": r.placed, "failed": r.failed or "", "retries": r.retries,
+                 "failure": r.failure or "", "attempts": r.attempts, "place_attempts": r.place_attempts,
+                 "t_arrived_s": r.t_arrived_s}
                 for r in self.mission.records
             ],
         }
@@ -131,6 +133,7 @@ class Coordinator(Service):
         )
         plan = self.mission.update(obs)
         self.last_plan = plan
+        self._log_transitions()
         if plan.target_present and plan.platform_target is not None:
             d_tar = float(np.linalg.norm(pose[:2] - plan.platform_target))
             alpha, gamma = toplevel_competition(d_tar, q, self.q_home, self.params)
@@ -156,6 +159,13 @@ class Coordinator(Service):
                 "tool_xyz": obs.tool[:3, 3].tolist(),
             },
         }
+
+    def _log_transitions(self) -> None:
+        """Every phase change, with its reason, into the log (then dropped: the log is the record)."""
+        for tr in self.mission.transitions:
+            name = self.scenario.tasks[tr.task].pick if tr.task < len(self.scenario.tasks) else "-"
+            self.log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
+        self.mission.transitions.clear()
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         plan = self.last_plan or self.mission.plan()
