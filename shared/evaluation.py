@@ -58,6 +58,8 @@ class RunRecorder:
         """Bus callback: store only (it runs on a zenoh thread)."""
         with self._lock:
             if key == keys.TRUTH_EVENTS:
+                if msg.get("kind") == "collision" and self.last_plan is not None:
+                    msg = msg | {"during_task": self.last_plan.get("task")}  # the coordinator's task at the time
                 self.events.append(msg)
                 return
             tick = msg.get("tick")
@@ -99,12 +101,24 @@ class RunRecorder:
         results = []
         with self._lock:
             events = list(self.events)
-        for task in self.scenario.tasks:
+        # The coordinator's own account of each task (coord/plan.tasks): its failure code and attempts.
+        plan_tasks = (self.last_plan or {}).get("tasks") or []
+        ended_by_time = truth.get("t", 0.0) >= self.scenario.max_time
+        for i, task in enumerate(self.scenario.tasks):
+            told = plan_tasks[i] if i < len(plan_tasks) and isinstance(plan_tasks[i], dict) else {}
             grasps = [e for e in events if e.get("kind") == "grasp" and e.get("object") == task.pick]
             releases = [e for e in events if e.get("kind") == "release" and e.get("object") == task.pick]
             final = objects.get(task.pick)
             error = float(np.linalg.norm(np.asarray(final) - task.place)) if final is not None else math.inf
             placed = bool(releases) and truth.get("holding") != task.pick and error <= PLACE_TOLERANCE
+            collided = any(e.get("kind") == "collision" and e.get("during_task") == i for e in events)
+            failure = None
+            if not placed:
+                # the coordinator's code; else the run ran out of time or the object landed off its place
+                failure = told.get("failure") or ("collision" if collided else "timeout" if ended_by_time else "place_missed")
+            elif collided:
+                failure = "collision"
+            t_arrived = told.get("t_arrived_s")
             results.append({
                 "pick": task.pick,
                 "picked": bool(grasps),
@@ -112,6 +126,11 @@ class RunRecorder:
                 "place_error_m": round(error, 4) if math.isfinite(error) else None,
                 "t_picked_s": grasps[0].get("t") if grasps else None,
                 "t_placed_s": releases[-1].get("t") if releases else None,
+                "failure": failure,
+                "attempts": int(told.get("attempts", 0)),
+                "place_attempts": int(told.get("place_attempts", 0)),
+                "t_arrived_s": t_arrived,
+                "arrival_to_grasp_s": round(grasps[0]["t"] - t_arrived, 3) if grasps and t_arrived is not None else None,
             })
         return results
 
@@ -147,6 +166,7 @@ class RunRecorder:
             "collision_events": collisions[:20],
             "min_platform_clearance_m": _finite_or_none(truth.get("min_platform_clearance")),
             "min_arm_clearance_m": _finite_or_none(truth.get("min_arm_clearance")),
+            "min_clearance_m": {part: _finite_or_none(c if c < 1e5 else None) for part, c in (truth.get("min_part_clearance") or {}).items()},
             "localization": {
                 "rms_position_error_m": _rms(errors),
                 "max_position_error_m": round(max(errors), 4) if errors else None,

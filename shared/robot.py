@@ -42,6 +42,9 @@ LASER_RESOLUTION = 0.01  # m, centimetre mode
 # --- KUKA LWR 4 on the platform ----------------------------------------------
 ARM_MOUNT = (0.05, 0.0, 0.62)  # x, y, z of the arm base in the platform frame (base z up)
 TOOL_OFFSET = 0.16  # m, flange to the tool centre point (PG70 with fingers)
+# The platform body the arm stands on: a cylinder of FOOTPRINT_RADIUS from the floor up to the arm
+# base (ARM_MOUNT z). The arm's links other than its base column must stay out of it.
+PLATFORM_BODY_HEIGHT = 0.62  # m
 # rad, the retract configuration: folded forward over the base, the tool 0.42 m ahead of the
 # arm base at 0.2 m above it, pointing down. docs/arm.md shows the older example (0, 0.6, 0, -1.6, 0, 0.9, 0),
 # which folds the arm backwards (tool 0.55 m behind the base, outside the footprint) and

@@ -4,9 +4,12 @@
   (every obstacle, whatever its height: the base is as tall as a table) and movers (circles).
 * Arm: capsules along the links (``sim.arm.LINK_CAPSULES``) against obstacles as vertical prisms
   from the floor to their height, walls (floor-to-ceiling lines), movers (MOVER_HEIGHT cylinders),
-  objects (cylinders) and the floor. Each capsule axis is sampled every CAPSULE_STEP; the distance
+  objects (cylinders), the floor and the platform body (all links but the base column). Each capsule axis is sampled every CAPSULE_STEP; the distance
   of a sampled axis overestimates the true one by at most (step/2)^2 / (2 r_curvature), well under
   a millimetre for the obstacle sizes of the scenarios.
+
+* Held object: an upright capsule along its axis (``held_object_axis``) against the same things
+  as the arm (but the gripper holding it).
 
 A clearance below zero is a collision.
 """
@@ -21,6 +24,7 @@ import numpy as np
 from shared.scenario import MOVER_HEIGHT, Obstacle
 
 CAPSULE_STEP = 0.03  # m, spacing of the sample points along a capsule axis
+HELD_SUPPORT_TOLERANCE = 0.005  # m, a held object's base may sink this far into the surface it is set on
 
 
 class Contact(NamedTuple):
@@ -103,12 +107,31 @@ class Cylinder(NamedTuple):
     height: float
 
 
+def held_object_axis(base: np.ndarray, radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A held upright cylinder as capsule samples: axis points (P, 3) and their radii (P,).
+
+    The capsule's lowest point is HELD_SUPPORT_TOLERANCE above the base, so an object set down
+    onto a surface (its base on the top) is resting there, not in collision; sideways and
+    from above it is checked with its full radius.
+    """
+    low = base[2] + radius + HELD_SUPPORT_TOLERANCE
+    high = max(base[2] + height - radius, low)
+    n = max(2, int(math.ceil((high - low) / CAPSULE_STEP)) + 1)
+    z = np.linspace(low, high, n)
+    pts = np.column_stack([np.full(n, base[0]), np.full(n, base[1]), z])
+    return pts, np.full(n, radius)
+
+
 def arm_contact(points: np.ndarray, radii: np.ndarray, capsule: np.ndarray, part_names: list[str],
                 walls: np.ndarray, obstacles: list[Obstacle], movers: np.ndarray, mover_radii: np.ndarray,
-                cylinders: list[Cylinder], skip: dict[str, set[int]]) -> Contact:
+                cylinders: list[Cylinder], skip: dict[str, set[int]],
+                bodies: tuple[tuple[str, Obstacle], ...] = ()) -> Contact:
     """Nearest thing to the arm (sampled capsules, world frame). ``skip[thing]``: capsule indices
-    that may touch that thing (the gripper and the object it is grasping or holding)."""
-    best = Contact(math.inf, "arm", "")
+    that may touch that thing (the gripper and the object it is grasping or holding).
+    ``bodies``: more named prisms (the platform body the arm stands on)."""
+    best = Contact(math.inf, part_names[int(capsule[0])] if len(capsule) else "arm", "")
+    if not len(points):
+        return best
 
     def consider(d: np.ndarray, thing: str) -> None:
         nonlocal best
@@ -135,4 +158,6 @@ def arm_contact(points: np.ndarray, radii: np.ndarray, capsule: np.ndarray, part
     for cyl in cylinders:
         dh = np.linalg.norm(points[:, :2] - cyl.base[:2], axis=1) - cyl.radius
         consider(prism_distance(dh, points[:, 2], cyl.base[2], cyl.base[2] + cyl.height), f"object:{cyl.name}")
+    for name, body in bodies:
+        consider(prism_distance(footprint_distance(body, points), points[:, 2], -math.inf, body.height), name)
     return best

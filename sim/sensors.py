@@ -115,6 +115,8 @@ def truth_state(world: World) -> dict:
         "arm_clearance": _finite(world.arm_contact.clearance),
         "min_platform_clearance": _finite(world.min_platform_clearance),
         "min_arm_clearance": _finite(world.min_arm_clearance),
+        "held_clearance": _finite(world.held_contact.clearance),
+        "min_part_clearance": {part: _finite(c) for part, c in world.min_part_clearance.items()},
         "objects": {name: pos.tolist() for name, pos in sorted(world.objects.items())},
         "movers": world.movers().tolist(),
         "counters": world.counters.as_dict(),

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared import kinematics, robot
-from shared.scenario import PLACE_TOLERANCE, Scenario
+from shared.scenario import PLACE_TOLERANCE, Obstacle, Scenario
 from sim import arm as arm_model
 from sim import collisions
 from sim import gripper as gripper_model
@@ -27,6 +27,8 @@ GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
 # platform or the arm (seen from above), and closer than it is now, waits for the robot instead.
 # A contact with a mover is therefore always the robot's doing.
 MOVER_YIELD_GAP = 0.10  # m
+PLATFORM_BODY = "platform_body"  # the thing an arm link touches inside the platform's own body
+HELD_PART = "held_object"  # the part name of the held object in contacts and collision events
 
 
 def mover_positions(sc: Scenario, t: float) -> np.ndarray:
@@ -110,6 +112,10 @@ class World:
     in_contact: set[str] = field(default_factory=set)
     platform_contact: collisions.Contact = collisions.Contact(math.inf, "platform", "")
     arm_contact: collisions.Contact = collisions.Contact(math.inf, "arm", "")
+    held_contact: collisions.Contact = collisions.Contact(math.inf, HELD_PART, "")
+    # least clearance so far of the arm links, the gripper and the held object (m)
+    min_part_clearance: dict[str, float] = field(
+        default_factory=lambda: {"arm": math.inf, "gripper": math.inf, "held_object": math.inf})
     placed_tasks: set[int] = field(default_factory=set)
     min_platform_clearance: float = math.inf
     min_arm_clearance: float = math.inf
@@ -283,27 +289,46 @@ class World:
         cylinders, skip = [], {}
         for o in sc.objects:
             if o.name == self.gripper.holding:
-                continue  # a held object moves with the tool; it is not an obstacle to it
+                continue  # a held object moves with the tool: it is checked as a part of the robot below
             base = self.objects[o.name]
             cylinders.append(collisions.Cylinder(o.name, base, o.radius, o.height))
             if np.linalg.norm(tcp[:2] - base[:2]) <= GRASP_ZONE + o.radius:
                 skip[f"object:{o.name}"] = {arm_model.GRIPPER_CAPSULE}
-        self.arm_contact = collisions.arm_contact(points, prad, pidx, list(arm_model.LINK_NAMES), walls, sc.obstacles,
-                                                  movers, radii, cylinders, skip)
+        # The arm must not pass through the body it stands on (its base column sits on top of it).
+        body = Obstacle("circle", np.array([p.x, p.y]), robot.PLATFORM_BODY_HEIGHT, radius=robot.FOOTPRINT_RADIUS)
+        bodies = ((PLATFORM_BODY, body),)
+        skip[PLATFORM_BODY] = {0}
+        names = list(arm_model.LINK_NAMES)
+        grip = pidx == arm_model.GRIPPER_CAPSULE
+        # Arm links and gripper apart: their least clearances are reported separately.
+        links_contact = collisions.arm_contact(points[~grip], prad[~grip], pidx[~grip], names, walls, sc.obstacles,
+                                               movers, radii, cylinders, skip, bodies)
+        gripper_contact = collisions.arm_contact(points[grip], prad[grip], pidx[grip], names, walls, sc.obstacles,
+                                                 movers, radii, cylinders, skip, bodies)
+        self.arm_contact = min(links_contact, gripper_contact)
+        self.held_contact = collisions.Contact(math.inf, HELD_PART, "")
+        if self.gripper.holding is not None:
+            held = sc.object(self.gripper.holding)
+            hp, hr = collisions.held_object_axis(self.objects[held.name], held.radius, held.height)
+            self.held_contact = collisions.arm_contact(hp, hr, np.zeros(len(hp), dtype=int), [HELD_PART], walls,
+                                                       sc.obstacles, movers, radii, cylinders, {}, bodies)
         self.min_platform_clearance = min(self.min_platform_clearance, self.platform_contact.clearance)
         self.min_arm_clearance = min(self.min_arm_clearance, self.arm_contact.clearance)
+        for part, contact in (("arm", links_contact), ("gripper", gripper_contact), ("held_object", self.held_contact)):
+            self.min_part_clearance[part] = min(self.min_part_clearance[part], contact.clearance)
 
-        touching = set()
-        for contact in (self.platform_contact, self.arm_contact):
+        touching: dict[str, collisions.Contact] = {}
+        for contact in (self.platform_contact, self.arm_contact, self.held_contact):
             if contact.clearance < 0.0:
-                touching.add(f"{contact.part}|{contact.thing}")
-        for pair in sorted(touching - self.in_contact):
+                touching[f"{contact.part}|{contact.thing}"] = contact
+        for pair in sorted(set(touching) - self.in_contact):
             part, thing = pair.split("|")
             self.counters.collisions += 1
-            self.events.append({"kind": "collision", "part": part, "with": thing, "t": self.t,
-                                "depth": -min(self.platform_contact.clearance if part == "platform"
-                                              else self.arm_contact.clearance, 0.0)})
-        self.in_contact = touching
+            event = {"kind": "collision", "part": part, "with": thing, "t": self.t, "depth": -touching[pair].clearance}
+            if part == HELD_PART:
+                event["object"] = self.gripper.holding
+            self.events.append(event)
+        self.in_contact = set(touching)
 
     def drain_events(self) -> list[dict]:
         """Events since the last call, oldest first."""
