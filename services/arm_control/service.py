@@ -22,7 +22,7 @@ from services.arm_control.step import (
     initial_state,
     ramp_to_stop,
 )
-from shared import keys
+from shared import keys, robot
 from shared.ik import SOLVERS
 from shared.runtime import Input, Service, StepContext
 
@@ -44,7 +44,21 @@ def parse_home(text: str) -> np.ndarray:
     return values
 
 
-def arm_inputs(ctx: StepContext) -> ArmInputs:
+def held_point(scenario, gripper: dict | None) -> np.ndarray | None:
+    """The held object as (4,) [x, y, z, radius]: the centre of a sphere of its radius resting on its
+    base, in the tool frame, for the side grasp the coordinator makes (tool x down, the tool centre
+    point ``marker_height`` above the base, shared/robot.py); None when nothing is held."""
+    name = None if gripper is None else gripper.get("holding")
+    if not name:
+        return None
+    try:
+        obj = scenario.object(name)
+    except (KeyError, ValueError):
+        return None  # not a scenario object: nothing known about its size
+    return np.array([robot.marker_height(obj.height) - obj.radius, 0.0, 0.0, obj.radius])
+
+
+def arm_inputs(ctx: StepContext, scenario=None) -> ArmInputs:
     """The validated bus messages of this step as plain arrays (None where nothing came)."""
     joints = ctx.inputs.get(keys.JOINTS)
     pose = ctx.inputs.get(keys.POSE)
@@ -68,6 +82,7 @@ def arm_inputs(ctx: StepContext) -> ArmInputs:
         weights_fresh=weights is not None and ctx.fresh(keys.WEIGHTS),
         marker_visible=bool(marker_fresh and marker.get("visible")),
         marker_twist=None if not marker_fresh else np.asarray(marker["twist"], dtype=float),
+        held=None if scenario is None else held_point(scenario, ctx.inputs.get(keys.GRIPPER)),
     )
 
 
@@ -82,6 +97,7 @@ class ArmControl(Service):
         keys.PLAN: Input(lag=1, max_age=COORD_MAX_AGE),
         keys.WEIGHTS: Input(lag=1, max_age=COORD_MAX_AGE),
         keys.MARKER: Input(lag=1, required=False, max_age=COORD_MAX_AGE),
+        keys.GRIPPER: Input(lag=1, required=False),  # what is held: part of the tool (docs/arm.md §4)
     }
 
     @classmethod
@@ -94,6 +110,7 @@ class ArmControl(Service):
         args = settings.args
         scenario = settings.scenario
         home = parse_home(args.arm_home) if args.arm_home else np.asarray(scenario.robot.arm_home, dtype=float)
+        self.scenario = scenario
         self.config = ArmConfig(obstacles=world_obstacles(scenario), q_home=home, ik_solver=args.ik_solver)
         self.state: ArmState = initial_state()
         self.last_reason = ""
@@ -101,7 +118,7 @@ class ArmControl(Service):
                  np.round(home, 3).tolist(), args.ik_solver)
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
-        self.state, out = arm_step(self.state, arm_inputs(ctx), self.config, ctx.rng)
+        self.state, out = arm_step(self.state, arm_inputs(ctx, self.scenario), self.config, ctx.rng)
         if out.reason != self.last_reason:
             if out.reason:
                 log.warning("stopping the arm: %s", out.reason)

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from services.arm_control.config import ArmConfig
+from services.arm_control.config import ArmConfig, LinkPoint
 from services.arm_control.obstacles import obstacle_vectors
 from shared import kinematics, robot
 from shared.dynamics import (
@@ -76,6 +76,9 @@ class ArmInputs(NamedTuple):
         w_acquisition, w_retract: Eq. 2 weights or None; weights_fresh.
         marker_visible: the marker is in view (and its message is fresh).
         marker_twist: tool-frame linear velocity from perception [m/s] (3,) or None.
+        held: the object in the gripper as (4,) [x, y, z, radius]: its lowest point on its axis
+            in the tool frame [m] and its radius [m], or None. It is part of the tool: the
+            point is kept clear of obstacles like a link point (docs/arm.md §4).
     """
 
     dt: float
@@ -91,6 +94,7 @@ class ArmInputs(NamedTuple):
     weights_fresh: bool
     marker_visible: bool = False
     marker_twist: np.ndarray | None = None
+    held: np.ndarray | None = None
 
 
 class ArmOutputs(NamedTuple):
@@ -158,11 +162,12 @@ def _servo_target(T_cur: np.ndarray, twist_tool: np.ndarray, hold: np.ndarray, k
     return T
 
 
-def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, config: ArmConfig) -> tuple[list[PointTask], float]:
+def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, config: ArmConfig,
+                link_defs: tuple[LinkPoint, ...]) -> tuple[list[PointTask], float]:
     """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m]."""
     tasks = []
     least = math.inf
-    for point, p_base, n in zip(config.link_points, positions, n_by_point):
+    for point, p_base, n in zip(link_defs, positions, n_by_point):
         if not len(n):
             continue  # no solid near this point (the common case)
         dist = np.sqrt(np.einsum("ki,ki->k", n, n))
@@ -181,6 +186,12 @@ def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, con
             push *= config.link_speed_max / speed
         tasks.append(PointTask(kinematics.point_jacobian(frames, point.link, p_base), push, config.link_weight))
     return tasks, least
+
+
+def supports(target_world: np.ndarray, config: ArmConfig) -> np.ndarray:
+    """(K,) which solids hold up a point: it lies above their top, inside their footprint (the floor too)."""
+    n = obstacle_vectors(target_world[None, :], config.solids)[0]
+    return (np.abs(n[:, 0]) + np.abs(n[:, 1]) < 1e-9) & (n[:, 2] > 0.0)
 
 
 def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.random.Generator | None = None) -> tuple[ArmState, ArmOutputs]:
@@ -211,10 +222,16 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     T_des, has_target, mode = T_cur, False, "hold"
     hold_rotation = None
     points = config.point_weights @ frames[:, :3, 3]  # (1 + L, 3) base frame: the tool, then the link points
+    link_defs = config.link_points
+    if inputs.held is not None:
+        # The held object's lowest point, fixed to the tool, checked like one more link point.
+        held = np.asarray(inputs.held, dtype=float)
+        points = np.vstack([points, T_cur[:3, :3] @ held[:3] + T_cur[:3, 3]])
+        link_defs = link_defs + (LinkPoint("held_object", (), _N_TOOL, float(held[3])),)
     link_points = points[1:]
     if inputs.pose is None:
         n_tool, dist2_tool = np.zeros((0, 3)), np.zeros(0)
-        n_links = [n_tool] * len(config.link_points)
+        n_links = [n_tool] * len(link_defs)
     else:
         world_T_base = base_in_world(inputs.pose)
         R_wb = world_T_base[:3, :3]
@@ -222,12 +239,19 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
         n_base = n_world @ R_wb  # vectors: rotate only (Rᵀ n for each row)
         dist2 = (n_base * n_base).sum(axis=2)  # (P, K)
         # Far solids add nothing to Eq. 25-29 or to the link tasks: keep the near ones only.
-        near = dist2 < config.point_reach2[:, None]
+        reach2 = config.point_reach2
+        if len(link_defs) > len(config.link_points):
+            reach2 = np.append(reach2, (config.link_activation + link_defs[-1].radius) ** 2)
+        near = dist2 < reach2[:, None]
         n_tool, dist2_tool = n_base[0][near[0]], dist2[0][near[0]]
+        if inputs.held is not None and inputs.tool_target is not None:
+            # The surface under the tool target (the place, or the table the object is lifted
+            # from) is where the held object is meant to go: it does not repel the held object.
+            near[-1] &= ~supports(np.asarray(inputs.tool_target, dtype=float)[:3, 3], config)
         if near[1:].any():
             n_links = [n_base[i][near[i]] for i in range(1, len(points))]
         else:  # the common case: every link point is clear
-            n_links = [np.zeros((0, 3))] * len(config.link_points)
+            n_links = [np.zeros((0, 3))] * len(link_defs)
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
             T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
@@ -243,7 +267,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     floor = config.w_floor
     w_tool = np.array([w if abs(w) >= floor else (-floor if w < 0.0 else floor) for w in tool.w.tolist()])
 
-    link_tasks, link_clearance = _link_tasks(frames, link_points, n_links, config)
+    link_tasks, link_clearance = _link_tasks(frames, link_points, n_links, config, link_defs)
     ik_failures = state.ik_failures
     box = None
     try:

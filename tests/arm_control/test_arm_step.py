@@ -288,3 +288,44 @@ def test_reaches_a_pregrasp_over_the_paper_table_from_a_forward_home(seed):
     assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 0.005
     assert math.degrees(np.linalg.norm(rotation_log(target[:3, :3] @ T[:3, :3].T))) < 1.0
     assert clips == 0 and state.ik_failures == 0
+
+
+def _hold_near_the_table(held, target_xyz):
+    """300 ticks toward a horizontal tool pose at ``target_xyz`` over or beside the paper table,
+    holding ``held`` (ArmInputs.held) or nothing; returns the final tool pose in the world."""
+    from services.arm_control.obstacles import world_obstacles
+    from services.coordinator import grasping
+    from shared.scenario import DEFAULT_SCENARIO, load_scenario
+
+    sc = load_scenario(DEFAULT_SCENARIO)
+    pose = np.array([3.0, 3.0, 0.0])
+    target = grasping.approach_frame(target_xyz, [1.0, 0.0])
+    config = ArmConfig(obstacles=world_obstacles(sc), q_home=FORWARD_HOME)
+    arm, state = SimArm(FORWARD_HOME.copy(), np.zeros(7)), initial_state()
+    for _ in range(300):
+        state, out = arm_step(state, inputs(arm, target, pose=pose, held=held), config)
+        arm, _ = step_arm(arm, out.qd, DT)
+    return base_in_world(pose) @ kinematics.tool_pose(arm.q), target
+
+
+# A bottle (r 3 cm) held 12.5 cm above its base: the lowest sphere of radius r on its axis, tool frame.
+HELD_BOTTLE = np.array([0.125 - 0.03, 0.0, 0.0, 0.03])
+TABLE_TOP = 0.75  # the paper table, near edge x = 3.6
+
+
+def test_the_held_object_is_part_of_the_tool_and_kept_off_the_table_edge():
+    # Tool 2 cm before the table edge, 10 cm above its top: the held bottle's lower part would
+    # overlap the table. Without the held object the arm goes there; with it, the bottle is kept clear.
+    where = [3.58, 3.0, TABLE_TOP + 0.10]
+    T_free, _ = _hold_near_the_table(None, where)
+    T_held, _ = _hold_near_the_table(HELD_BOTTLE, where)
+    bottom = lambda T: (T[:3, :3] @ HELD_BOTTLE[:3] + T[:3, 3])[2] - HELD_BOTTLE[3]  # noqa: E731
+    assert bottom(T_free) < TABLE_TOP - 0.02  # it would be in the table
+    assert bottom(T_held) > TABLE_TOP + 0.01
+
+
+def test_the_surface_under_a_place_does_not_push_the_held_object_away():
+    # The place pose holds the bottle's base 1.5 cm over the table top (the table supports the
+    # target): the arm goes all the way there, the held object included.
+    T, target = _hold_near_the_table(HELD_BOTTLE, [3.72, 3.0, TABLE_TOP + 0.125 + 0.015])
+    assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 0.003
