@@ -11,6 +11,8 @@ resumes only when everything is back.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from services.coordinator.mission import Mission, Observation
@@ -20,6 +22,8 @@ from shared.dynamics.params import TopLevelParams
 from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, toplevel_competition
 from shared.kinematics import tool_pose
 from shared.runtime import Input, Service, StepContext
+
+log = logging.getLogger("mobman.coordinator")
 
 # No target (mission done): the arm retracts and the platform has nothing to reach.
 NO_TARGET_ALPHA = np.array([-1.0, -1.0, 1.0])
@@ -164,7 +168,7 @@ class Coordinator(Service):
         """Every phase change, with its reason, into the log (then dropped: the log is the record)."""
         for tr in self.mission.transitions:
             name = self.scenario.tasks[tr.task].pick if tr.task < len(self.scenario.tasks) else "-"
-            self.log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
+            log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
         self.mission.transitions.clear()
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
