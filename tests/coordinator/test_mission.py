@@ -155,3 +155,58 @@ def test_stand_points_prefer_open_floor(scenario):
     p = grasping.stand_point(scenario, place[:2], (2.8, 3.0))
     # the pillar beside the box is avoided: open floor around the stand point
     assert grasping.clearance(scenario, p, ignore_around=place[:2]) >= 0.9
+
+
+def test_an_approach_that_makes_no_progress_is_retried_from_another_stand_point(scenario):
+    mis = Mission(scenario)
+    far = np.eye(4)
+    plan = mis.update(obs(0.0, far))
+    first = plan.platform_target.copy()
+    t = 0.0
+    while mis.records[0].retries == 0:  # the platform never moves, the tool never comes
+        t += 0.5
+        plan = mis.update(obs(t, far))
+        assert t <= m.STALL_S + 1.0
+    assert plan.phase == "approach" and mis.records[0].attempts == 2
+    assert np.linalg.norm(plan.platform_target - first) >= grasping.AVOID_SEPARATION
+    assert "no progress" in mis.transitions[-1].reason
+    while not mis.finished:  # every retry stalls too: the task fails with a code, not at max_time
+        t += 0.5
+        mis.update(obs(t, far))
+    rec = mis.records[0]
+    assert rec.failure == m.APPROACH_STALLED and rec.attempts == m.MAX_RETRIES + 1
+    assert t <= (m.MAX_RETRIES + 1) * (m.STALL_S + 1.0)
+
+
+def test_a_place_that_is_never_reached_is_retried_then_fails_as_place_blocked(scenario):
+    mis = Mission(scenario)
+    _, place = in_transport(mis)
+    stands = [mis.plan().platform_target.copy()]
+    t, stuck = 2.2, np.eye(4)  # the object stays held far from its place
+    while not mis.finished:
+        t += 0.5
+        plan = mis.update(obs(t, stuck, holding="bottle"))
+        if plan.phase == "transport" and all(np.linalg.norm(plan.platform_target - s) > 1e-9 for s in stands):
+            stands.append(plan.platform_target.copy())
+        assert t < 200.0
+    rec = mis.records[0]
+    assert rec.failure == m.PLACE_BLOCKED and rec.place_attempts == m.MAX_RETRIES + 1 and len(stands) == 3
+    assert not mis.plan().gripper_close
+
+
+def test_an_object_no_free_stand_point_can_reach_fails_at_once():
+    from shared.scenario import load_scenario as load
+    from tests.conftest import ROOT
+
+    sc = load(ROOT / "tests" / "mission" / "scenarios" / "unreachable.toml")
+    mis = Mission(sc)
+    plan = mis.update(obs(0.0, np.eye(4), pose=tuple(sc.robot.start)))
+    assert plan.phase == "done" and mis.records[0].failure == m.UNREACHABLE and mis.records[0].attempts == 0
+    assert [tr.new for tr in mis.transitions] == ["done"] and "unreachable_stand_point" in mis.transitions[-1].reason
+
+
+def test_every_phase_change_has_a_reason(scenario):
+    mis = Mission(scenario)
+    in_transport(mis)
+    assert [tr.new for tr in mis.transitions] == ["approach", "servo", "reach", "close", "lift", "transport"]
+    assert all(tr.reason for tr in mis.transitions)
