@@ -165,7 +165,8 @@ class Mission:
 
     # -- helpers -------------------------------------------------------------
     def _enter(self, phase: str, t: float, reason: str) -> None:
-        self.transitions.append(Transition(t, self.task, self.phase, phase, reason))
+        task = min(self.task, len(self.records) - 1)  # "done" is logged under the last task
+        self.transitions.append(Transition(t, task, self.phase, phase, reason))
         self.phase = phase
         self._entered = t
         self._aligned_since = None
