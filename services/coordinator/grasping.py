@@ -28,7 +28,10 @@ STAND_DISTANCE_MAX = 0.92  # m, the farthest stand point tried (a wide place box
 OPEN_CLEARANCE = 1.2  # m, clearance beyond this counts as open floor
 OPENNESS_WEIGHT = 2.0  # m of driving worth one metre of clearance
 AVOID_SEPARATION = 0.30  # m, a retry stands at least this far from the stand points already tried
-PLACE_DROP = 0.015  # m, the object is released this far above the place surface
+PLACE_DROP = 0.015  # m, default clearance of place_pose (the object's base over the place)
+PLACE_HOVER = 0.05  # m, the object is brought this far over the place, then lowered
+PLACE_SET_DOWN = 0.003  # m, lowered to this (the simulator's resting tolerance is 5 mm below)
+WITHDRAW_RISE = 0.03  # m, the open gripper rises this much while backing off the placed object
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
 
 
@@ -130,10 +133,10 @@ def pregrasp_pose(grasp: np.ndarray, standoff: float = robot.PREGRASP_STANDOFF) 
     return offset_along_approach(grasp, -standoff)
 
 
-def place_pose(place_xyz, grasp_height: float, stand_xy) -> np.ndarray:
-    """Tool pose that holds the object's base ``PLACE_DROP`` above the place point."""
+def place_pose(place_xyz, grasp_height: float, stand_xy, clearance: float = PLACE_DROP) -> np.ndarray:
+    """Tool pose that holds the object's base ``clearance`` above the place point."""
     p = np.asarray(place_xyz, dtype=float)
-    tool = p + np.array([0.0, 0.0, grasp_height + PLACE_DROP])
+    tool = p + np.array([0.0, 0.0, grasp_height + clearance])
     return approach_frame(tool, p[:2] - np.asarray(stand_xy, dtype=float)[:2])
 
 

@@ -8,10 +8,13 @@ retract, approach the place, place, next):
     reach     the tool moves the stand-off forward, onto the grasp point
     close     the gripper closes; the grasp must hold
     lift      the tool lifts the object a little
-    transport platform → stand point of the place; tool → place pose
-              (the top level retracts the arm first, Eq. 6-7, then drives)
+    transport platform → stand point of the place; tool → the object held
+              PLACE_HOVER over the place (the top level retracts the arm
+              first, Eq. 6-7, then drives)
+    lower     the tool lowers the object onto the surface until its base is
+              PLACE_SET_DOWN over the place or it stops descending (contact)
     release   the gripper opens
-    withdraw  the tool backs off the placed object; then the next task
+    withdraw  the tool backs off the placed object, rising; then the next task
     done      no target: the arm retracts and the platform stays
 
 The top-level weights (Eq. 3-7) come from the distance to the platform target
@@ -58,6 +61,8 @@ LIFT_TIMEOUT_S = 4.0
 RELEASE_OPEN_FRACTION = 0.8
 RELEASE_TIMEOUT_S = 3.0
 WITHDRAW_TIMEOUT_S = 4.0
+LOWER_TIMEOUT_S = 8.0
+LOWER_TOL = 0.006  # m, the set-down pose is reached
 APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
 TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
 STALL_S = 20.0  # approach / transport: no progress this long is a stall (a person may block the way a while)
@@ -149,7 +154,8 @@ class Mission:
     _grasp: np.ndarray | None = None
     _pregrasp: np.ndarray | None = None
     _place_stand: np.ndarray | None = None
-    _place: np.ndarray | None = None
+    _place: np.ndarray | None = None  # the hover pose over the place (transport's target)
+    _set_down: np.ndarray | None = None  # the pose that sets the object on the surface (lower's target)
     _close: bool = False
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
@@ -224,7 +230,8 @@ class Mission:
             return False
         self._tried_place_stands.append(self._place_stand)
         self.records[self.task].place_attempts += 1
-        self._place = grasping.place_pose(place, self._grasp_height(), self._place_stand)
+        self._place = grasping.place_pose(place, self._grasp_height(), self._place_stand, grasping.PLACE_HOVER)
+        self._set_down = grasping.place_pose(place, self._grasp_height(), self._place_stand, grasping.PLACE_SET_DOWN)
         self._tool_target = self._place
         return True
 
@@ -267,7 +274,7 @@ class Mission:
     def plan(self) -> Plan:
         if self.phase == "done":
             return Plan("done", None, None, None, False, False, False)
-        transport = self.phase in ("transport", "release", "withdraw")
+        transport = self.phase in ("transport", "lower", "release", "withdraw")
         platform_target = self._place_stand if transport else self._stand
         return Plan(self.phase, self.task, platform_target, self._tool_target, self.phase == "servo", self._close, True)
 
@@ -355,8 +362,8 @@ class Mission:
             self._fail(obs, GRASP_SLIPPED, "object dropped during transport")
             return
         if self._acquired(obs, self._place, PLACE_TOL) or self._settled_near(obs, self._place, PLACE_SETTLED_TOL):
-            self._close = False
-            self._enter("release", obs.t, "object over the place")
+            self._tool_target = self._set_down
+            self._enter("lower", obs.t, f"object {100 * grasping.PLACE_HOVER:.0f} cm over the place")
             return
         timed_out = self._since(obs.t) >= TRANSPORT_TIMEOUT_S
         if timed_out or self._stalled(obs, self._place_stand, self._place):
@@ -369,13 +376,33 @@ class Mission:
             elif self._plan_place(obs):
                 self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
 
+    def _phase_lower(self, obs: Observation) -> None:
+        """Down onto the surface: release at the set-down height, or where the object stops descending."""
+        if obs.holding != self.records[self.task].pick:
+            self._close = False
+            self._fail(obs, GRASP_SLIPPED, "object dropped while lowering it")
+            return
+        dp, _ = grasping.pose_distance(obs.tool, self._set_down)
+        if dp <= LOWER_TOL:
+            why = "set down: place height reached"
+        elif self._settled_near(obs, self._set_down, PLACE_SETTLED_TOL):
+            why = f"set down: the object stopped descending {100 * dp:.1f} cm from the place height (contact)"
+        elif self._since(obs.t) >= LOWER_TIMEOUT_S:
+            why = f"lower time-out ({LOWER_TIMEOUT_S} s, {100 * dp:.1f} cm from the place height)"
+        else:
+            return
+        self._close = False
+        self._enter("release", obs.t, why)
+
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None
         if opened or self._since(obs.t) >= RELEASE_TIMEOUT_S:
             rec = self.records[self.task]
             rec.placed = obs.holding is None
             rec.t_placed_s = obs.t
-            self._tool_target = grasping.offset_along_approach(self._place, -1.5 * robot.PREGRASP_STANDOFF)
+            # back off along the approach and up: the open fingers never push the object across the surface
+            self._tool_target = grasping.lifted(grasping.offset_along_approach(self._set_down, -1.5 * robot.PREGRASP_STANDOFF),
+                                                grasping.WITHDRAW_RISE)
             self._enter("withdraw", obs.t, "gripper open" if opened else f"release time-out ({RELEASE_TIMEOUT_S} s)")
 
     def _phase_withdraw(self, obs: Observation) -> None:

@@ -47,6 +47,7 @@ def test_grasp_frame_approaches_horizontally_with_horizontal_fingers():
 def test_place_pose_holds_the_object_just_above_the_place(scenario):
     T = grasping.place_pose([7.0, 1.5, 0.40], 0.125, [6.3, 1.5])
     assert T[2, 3] == pytest.approx(0.40 + 0.125 + grasping.PLACE_DROP)
+    assert grasping.place_pose([7.0, 1.5, 0.40], 0.125, [6.3, 1.5], 0.05)[2, 3] == pytest.approx(0.40 + 0.125 + 0.05)
 
 
 def run_to(mis, phase, t, tool, **kw):
@@ -75,11 +76,16 @@ def test_a_whole_task_goes_through_every_phase(scenario):
     place_stand, place = plan.platform_target, plan.tool_target
     assert place_stand[0] > 5.0 and plan.gripper_close
     run_to(mis, "transport", 4.0, np.eye(4), holding="bottle")
-    plan = run_to(mis, "release", 5.0, place, holding="bottle")
+    plan = run_to(mis, "lower", 5.0, place, holding="bottle")
+    set_down = plan.tool_target
+    assert plan.gripper_close and set_down[2, 3] == pytest.approx(place[2, 3] - grasping.PLACE_HOVER + grasping.PLACE_SET_DOWN)
+    assert np.allclose(set_down[:2, 3], place[:2, 3])  # straight down
+    plan = run_to(mis, "release", 5.5, set_down, holding="bottle")
     assert not plan.gripper_close
-    run_to(mis, "withdraw", 6.0, place, holding=None, opening=robot.GRIPPER_MAX_OPENING)
+    plan = run_to(mis, "withdraw", 6.0, set_down, holding=None, opening=robot.GRIPPER_MAX_OPENING)
+    assert plan.tool_target[2, 3] == pytest.approx(set_down[2, 3] + grasping.WITHDRAW_RISE)  # backs off rising
     assert mis.records[0].placed
-    plan = run_to(mis, "done", 10.5, place)
+    plan = run_to(mis, "done", 10.5, set_down)
     assert not plan.target_present and mis.finished
 
 
@@ -147,7 +153,23 @@ def test_release_when_the_arm_settles_just_outside_the_tight_tolerance(scenario)
         assert mis.update(obs(t, near, holding="bottle")).phase == "transport"
         t += 0.05
     t += 0.3
-    assert mis.update(obs(t, near, holding="bottle")).phase == "release"
+    assert mis.update(obs(t, near, holding="bottle")).phase == "lower"
+
+
+def test_lowering_stops_where_the_object_stops_descending(scenario):
+    # contact: the tool stays 2 cm over the set-down height and no longer moves -> release there
+    mis = Mission(scenario)
+    _, place = in_transport(mis)
+    set_down = mis.update(obs(3.0, place, holding="bottle")).tool_target
+    assert mis.phase == "lower"
+    blocked = set_down.copy()
+    blocked[2, 3] += 0.02
+    t = 3.0
+    while mis.phase == "lower":
+        t += 0.05
+        mis.update(obs(t, blocked, holding="bottle"))
+        assert t < 3.0 + m.SETTLED_S + 0.5
+    assert mis.phase == "release" and "stopped descending" in mis.transitions[-1].reason
 
 
 def test_stand_points_prefer_open_floor(scenario):
