@@ -57,6 +57,7 @@ class ArmConfig:
         obstacle_cutoff: tool-obstacle distance beyond which an obstacle is left out [m].
         link_points: arm points kept clear by soft IK tasks.
         link_activation: clearance below which a link point is pushed away [m].
+        link_support_activation: the same for the solid under the tool target [m] (≤ link_activation).
         link_gain: push speed per metre of intrusion [1/s].
         link_speed_max: cap on the push speed [m/s].
         link_weight: weight of a link task relative to the tool task.
@@ -77,6 +78,9 @@ class ArmConfig:
     # tool task and stop the reach short (2-3 cm for a can on a table, docs/arm.md §4).
     link_activation: float = 0.05
     link_gain: float = 4.0
+    # The surface under the tool target (a table a grasp or place is on): the wrist sits a few
+    # centimetres from its edge at a side grasp; only this band keeps it off (docs/arm.md §4).
+    link_support_activation: float = 0.01
     link_speed_max: float = 0.2
     link_weight: float = 0.5
     w_floor: float = 0.01
@@ -89,7 +93,8 @@ class ArmConfig:
             raise ArmConfigError(f"q_home must be 7 finite joint angles, got {self.q_home!r}")
         if np.any(np.abs(q_home) > self.ik.joint_limits):
             raise ArmConfigError(f"q_home {q_home.tolist()} is outside the IK joint limits")
-        for name in ("obstacle_cutoff", "link_activation", "link_gain", "link_speed_max", "resync_threshold"):
+        for name in ("obstacle_cutoff", "link_activation", "link_support_activation", "link_gain", "link_speed_max",
+                     "resync_threshold"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
                 raise ArmConfigError(f"{name} must be finite and > 0, got {value}")

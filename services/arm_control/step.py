@@ -163,17 +163,20 @@ def _servo_target(T_cur: np.ndarray, twist_tool: np.ndarray, hold: np.ndarray, k
 
 
 def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, config: ArmConfig,
-                link_defs: tuple[LinkPoint, ...]) -> tuple[list[PointTask], float]:
-    """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m]."""
+                link_defs: tuple[LinkPoint, ...], slack_by_point: list | None = None) -> tuple[list[PointTask], float]:
+    """Soft IK tasks pushing link points out of the activation band; also the least link clearance [m].
+
+    ``slack_by_point``: per point, (k,) metres by which each solid's band is narrower (the
+    surface under the target, see ``supports``), or None."""
     tasks = []
     least = math.inf
-    for point, p_base, n in zip(link_defs, positions, n_by_point):
+    for j, (point, p_base, n) in enumerate(zip(link_defs, positions, n_by_point)):
         if not len(n):
             continue  # no solid near this point (the common case)
         dist = np.sqrt(np.einsum("ki,ki->k", n, n))
-        clearance = dist - point.radius
-        if clearance.size:
-            least = min(least, float(clearance.min()))
+        true_clearance = dist - point.radius
+        least = min(least, float(true_clearance.min()))
+        clearance = true_clearance if slack_by_point is None else true_clearance + slack_by_point[j]
         active = clearance < config.link_activation
         if not active.any():
             continue
@@ -186,6 +189,33 @@ def _link_tasks(frames: np.ndarray, positions: np.ndarray, n_by_point: list, con
             push *= config.link_speed_max / speed
         tasks.append(PointTask(kinematics.point_jacobian(frames, point.link, p_base), push, config.link_weight))
     return tasks, least
+
+
+# The platform body in the arm-base frame: a vertical cylinder around the platform origin from the
+# floor up to the arm mount (shared/robot.py PLATFORM_BODY_HEIGHT); the base column stands on it.
+_BODY_CENTRE = -np.asarray(robot.ARM_MOUNT[:2], dtype=float)
+_BODY_Z = (-robot.ARM_MOUNT[2], robot.PLATFORM_BODY_HEIGHT - robot.ARM_MOUNT[2])
+
+
+def platform_body_vectors(points_base: np.ndarray) -> np.ndarray:
+    """Vectors (P, 3) from the platform body's closest point to each point (P, 3), arm-base frame."""
+    d = points_base[:, :2] - _BODY_CENTRE
+    r = np.sqrt((d * d).sum(axis=1))
+    out = np.empty_like(points_base)
+    out[:, :2] = d * np.maximum(1.0 - robot.FOOTPRINT_RADIUS / np.maximum(r, 1e-12), 0.0)[:, None]
+    out[:, 2] = points_base[:, 2] - np.clip(points_base[:, 2], *_BODY_Z)
+    return out
+
+
+def _with_platform_body(n_links: list, link_points: np.ndarray, link_defs, config: ArmConfig) -> list:
+    """The link points' obstacle vectors with the platform body added where it is near:
+    the arm never passes through its own base."""
+    body = platform_body_vectors(link_points)
+    reach = np.array([config.link_activation + p.radius for p in link_defs])
+    close = (body * body).sum(axis=1) < reach * reach
+    if not close.any():
+        return n_links
+    return [np.vstack([n, body[i:i + 1]]) if close[i] else n for i, n in enumerate(n_links)]
 
 
 def supports(target_world: np.ndarray, config: ArmConfig) -> np.ndarray:
@@ -229,6 +259,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
         points = np.vstack([points, T_cur[:3, :3] @ held[:3] + T_cur[:3, 3]])
         link_defs = link_defs + (LinkPoint("held_object", (), _N_TOOL, float(held[3])),)
     link_points = points[1:]
+    link_slack: list | None = None
     if inputs.pose is None:
         n_tool, dist2_tool = np.zeros((0, 3)), np.zeros(0)
         n_links = [n_tool] * len(link_defs)
@@ -250,8 +281,17 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
             near[-1] &= ~supports(np.asarray(inputs.tool_target, dtype=float)[:3, 3], config)
         if near[1:].any():
             n_links = [n_base[i][near[i]] for i in range(1, len(points))]
+            if inputs.tool_target is not None:
+                # The surface under the target: the wrist and forearm must come close to it at a
+                # side grasp or place; its band is narrowed to link_support_activation.
+                slack = np.where(supports(np.asarray(inputs.tool_target, dtype=float)[:3, 3], config),
+                                 config.link_activation - config.link_support_activation, 0.0)
+                link_slack = [slack[near[i]] for i in range(1, len(points))]
         else:  # the common case: every link point is clear
             n_links = [np.zeros((0, 3))] * len(link_defs)
+        n_links = _with_platform_body(n_links, link_points, link_defs, config)
+        if link_slack is not None:
+            link_slack = [np.append(sl, np.zeros(len(n) - len(sl))) for sl, n in zip(link_slack, n_links)]
         if inputs.visual_servo and inputs.marker_visible and inputs.marker_twist is not None:
             hold_rotation = state.hold_rotation if state.hold_rotation is not None else T_cur[:3, :3].copy()
             T_des = _servo_target(T_cur, np.asarray(inputs.marker_twist, dtype=float), hold_rotation, config.tool.k_pose)
@@ -267,7 +307,7 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
     floor = config.w_floor
     w_tool = np.array([w if abs(w) >= floor else (-floor if w < 0.0 else floor) for w in tool.w.tolist()])
 
-    link_tasks, link_clearance = _link_tasks(frames, link_points, n_links, config, link_defs)
+    link_tasks, link_clearance = _link_tasks(frames, link_points, n_links, config, link_defs, link_slack)
     ik_failures = state.ik_failures
     box = None
     try:
