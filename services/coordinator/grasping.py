@@ -33,6 +33,8 @@ PLACE_HOVER = 0.05  # m, the object is brought this far over the place, then low
 PLACE_SET_DOWN = 0.003  # m, lowered to this (the simulator's resting tolerance is 5 mm below)
 WITHDRAW_RISE = 0.03  # m, the open gripper rises this much while backing off the placed object
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
+LIFT_BACKOFF_MARGIN = 0.02  # m, the lifted object is drawn back this far beyond the surface's edge
+LIFT_BACKOFF_MAX = 0.22  # m; where the elbow limit stops the arm short of it, the lift times out and goes on
 
 
 class NoStandPoint(ValueError):
@@ -120,6 +122,30 @@ def lifted(T: np.ndarray, height: float = LIFT_HEIGHT) -> np.ndarray:
     out = T.copy()
     out[2, 3] += height
     return out
+
+
+def lift_pose(grasp: np.ndarray, sc: Scenario, base_xyz, radius: float) -> np.ndarray:
+    """The tool pose after a grasp: LIFT_HEIGHT up and drawn back along the approach until the
+    object (base ``base_xyz``, ``radius``) is beyond the edge of the surface it stood on.
+
+    The top level then retracts the arm in joint space (Eq. 33), which carries the tool down
+    and back toward the platform: an object still over the surface would be swept through its
+    edge (a 30 cm bottle 15 cm in on a 1.0 m shelf did so, before this).
+    """
+    base = np.asarray(base_xyz, dtype=float)
+    back = -np.asarray(grasp[:2, 2], dtype=float)
+    back = back / max(float(np.linalg.norm(back)), 1e-9)
+    surface = None
+    for ob in sc.obstacles:
+        if ob.footprint_distance(base[:2]) <= 0.0 and abs(ob.height - base[2]) <= 0.01:
+            surface = ob
+    out = lifted(grasp)
+    if surface is None:
+        return out
+    s = 0.0
+    while s < LIFT_BACKOFF_MAX and surface.footprint_distance(base[:2] + s * back) < radius + LIFT_BACKOFF_MARGIN:
+        s += 0.01
+    return offset_along_approach(out, -s)
 
 
 def grasp_pose(grasp_point, stand_xy) -> np.ndarray:

@@ -7,7 +7,7 @@ retract, approach the place, place, next):
     servo     the visual servo aligns the tool with the marker (§V-A)
     reach     the tool moves the stand-off forward, onto the grasp point
     close     the gripper closes; the grasp must hold
-    lift      the tool lifts the object a little
+    lift      the tool lifts the object a little and draws it back off its surface
     transport platform → stand point of the place; tool → the object held
               PLACE_HOVER over the place (the top level retracts the arm
               first, Eq. 6-7, then drives)
@@ -57,7 +57,7 @@ ALIGNED_HOLD_S = 0.5  # aligned this long before reaching in
 SERVO_TIMEOUT_S = 25.0
 REACH_TIMEOUT_S = 6.0
 CLOSE_TIMEOUT_S = 3.0
-LIFT_TIMEOUT_S = 4.0
+LIFT_TIMEOUT_S = 6.0
 RELEASE_OPEN_FRACTION = 0.8
 RELEASE_TIMEOUT_S = 3.0
 WITHDRAW_TIMEOUT_S = 4.0
@@ -339,7 +339,8 @@ class Mission:
         rec = self.records[self.task]
         if obs.holding == rec.pick:
             rec.picked, rec.t_picked_s = True, obs.t
-            self._tool_target = grasping.lifted(self._tool_target)
+            obj = self._object()
+            self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.radius)
             self._enter("lift", obs.t, "object held")
         elif self._since(obs.t) >= CLOSE_TIMEOUT_S:
             self._close = False
