@@ -13,6 +13,7 @@ import numpy as np
 
 from shared import robot
 from shared.dynamics.params import PlatformParams
+from shared.kinematics import tool_pose
 from shared.scenario import Scenario
 
 # Horizontal distance from the platform origin to the grasp point. The stand point
@@ -34,6 +35,7 @@ PLACE_SET_DOWN = 0.003  # m, lowered to this (the simulator's resting tolerance 
 WITHDRAW_RISE = 0.03  # m, the open gripper rises this much while backing off the placed object
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
 LIFT_BACKOFF_MARGIN = 0.02  # m, the lifted object is drawn back this far beyond the surface's edge
+SWEEP_MARGIN = 0.005  # m, a retract passing the surface's edge closer than this counts as sweeping it
 LIFT_BACKOFF_MAX = 0.22  # m; where the elbow limit stops the arm short of it, the lift times out and goes on
 
 
@@ -124,8 +126,35 @@ def lifted(T: np.ndarray, height: float = LIFT_HEIGHT) -> np.ndarray:
     return out
 
 
-def lift_pose(grasp: np.ndarray, sc: Scenario, base_xyz, radius: float) -> np.ndarray:
-    """The tool pose after a grasp: LIFT_HEIGHT up and drawn back along the approach until the
+def support_of(sc: Scenario, base_xyz):
+    """The obstacle an object (its base ``base_xyz``) stands on, or None (the floor)."""
+    base = np.asarray(base_xyz, dtype=float)
+    for ob in sc.obstacles:
+        if ob.footprint_distance(base[:2]) <= 0.0 and abs(ob.height - base[2]) <= 0.01:
+            return ob
+    return None
+
+
+def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: float, samples: int = 24) -> bool:
+    """Whether the joint-space retract (Eq. 33: a straight line in joint space to ``q_home``) from
+    ``q`` would carry the held object ``obj`` (grasped ``grasp_height`` above its base, tool x
+    down) below the top of the surface it was picked from while still over it."""
+    surface = support_of(sc, obj.position)
+    if surface is None:
+        return False
+    q, q_home = np.asarray(q, dtype=float), np.asarray(q_home, dtype=float)
+    world_T_base = robot.arm_base_in_world(float(pose[0]), float(pose[1]), float(pose[2]))
+    offset = np.array([grasp_height, 0.0, 0.0, 1.0])  # the base in the tool frame (sim/gripper.py)
+    for s in np.linspace(0.0, 1.0, samples):
+        base = (world_T_base @ tool_pose(q + s * (q_home - q)) @ offset)[:3]
+        over = surface.footprint_distance(base[:2]) < obj.radius + SWEEP_MARGIN
+        if over and base[2] < surface.height + SWEEP_MARGIN:
+            return True
+    return False
+
+
+def lift_pose(grasp: np.ndarray, sc: Scenario, base_xyz, radius: float, lift: float = LIFT_HEIGHT) -> np.ndarray:
+    """The tool pose after a grasp: ``lift`` up and drawn back along the approach until the
     object (base ``base_xyz``, ``radius``) is beyond the edge of the surface it stood on.
 
     The top level then retracts the arm in joint space (Eq. 33), which carries the tool down
@@ -135,11 +164,8 @@ def lift_pose(grasp: np.ndarray, sc: Scenario, base_xyz, radius: float) -> np.nd
     base = np.asarray(base_xyz, dtype=float)
     back = -np.asarray(grasp[:2, 2], dtype=float)
     back = back / max(float(np.linalg.norm(back)), 1e-9)
-    surface = None
-    for ob in sc.obstacles:
-        if ob.footprint_distance(base[:2]) <= 0.0 and abs(ob.height - base[2]) <= 0.01:
-            surface = ob
-    out = lifted(grasp)
+    surface = support_of(sc, base)
+    out = lifted(grasp, lift)
     if surface is None:
         return out
     s = 0.0

@@ -85,7 +85,7 @@ class Observation(NamedTuple):
 
     t [s] sim time; pose (3,) estimated x, y, theta; tool (4,4) tool pose in the
     world from FK and the estimated pose; opening [m]; holding: object name or None;
-    marker_visible, marker_aligned from perception/marker.
+    marker_visible, marker_aligned from perception/marker; q (7,) joint angles, or None.
     """
 
     t: float
@@ -96,6 +96,7 @@ class Observation(NamedTuple):
     marker_visible: bool
     marker_aligned: bool
     w_acquisition: float
+    q: np.ndarray | None = None
 
 
 class Plan(NamedTuple):
@@ -157,6 +158,7 @@ class Mission:
     _place: np.ndarray | None = None  # the hover pose over the place (transport's target)
     _set_down: np.ndarray | None = None  # the pose that sets the object on the surface (lower's target)
     _close: bool = False
+    _backed_off: bool = False
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
     _progress: tuple[float, float] | None = None  # (time of the last progress, best measure so far)
@@ -339,8 +341,8 @@ class Mission:
         rec = self.records[self.task]
         if obs.holding == rec.pick:
             rec.picked, rec.t_picked_s = True, obs.t
-            obj = self._object()
-            self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.radius)
+            self._tool_target = grasping.lifted(self._tool_target)
+            self._backed_off = False
             self._enter("lift", obs.t, "object held")
         elif self._since(obs.t) >= CLOSE_TIMEOUT_S:
             self._close = False
@@ -353,6 +355,15 @@ class Mission:
             self._fail(obs, GRASP_SLIPPED, "object slipped out during the lift")
             return
         if dp <= LIFT_TOL or self._since(obs.t) >= LIFT_TIMEOUT_S:
+            obj = self._object()
+            if not self._backed_off and obs.q is not None and grasping.retract_sweeps_surface(
+                    self.scenario, obs.pose, obs.q, self.scenario.robot.arm_home, obj, self._grasp_height()):
+                # The joint-space retract (Eq. 33) would carry the object down through its surface's
+                # edge: draw it back beyond the edge first.
+                self._backed_off = True
+                self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.radius, lift=0.0)
+                self._enter("lift", obs.t, "the retract would sweep the object through its surface: drawing it back first")
+                return
             if self._plan_place(obs):
                 self._enter("transport", obs.t, "lifted" if dp <= LIFT_TOL else f"lift time-out ({LIFT_TIMEOUT_S} s)")
 

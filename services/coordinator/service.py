@@ -134,6 +134,7 @@ class Coordinator(Service):
             marker_visible=bool(marker["visible"]),
             marker_aligned=aligned,
             w_acquisition=float(self.w[ACQUISITION]),
+            q=np.asarray(q, dtype=float),
         )
         plan = self.mission.update(obs)
         self.last_plan = plan
