@@ -36,7 +36,8 @@ WITHDRAW_RISE = 0.03  # m, the open gripper rises this much while backing off th
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
 LIFT_BACKOFF_MARGIN = 0.02  # m, the lifted object is drawn back this far beyond the surface's edge
 SWEEP_MARGIN = 0.005  # m, a retract passing the surface's edge closer than this counts as sweeping it
-LIFT_BACKOFF_MAX = 0.22  # m; where the elbow limit stops the arm short of it, the lift times out and goes on
+LIFT_BACKOFF_MAX = 0.25  # m; where the elbow limit stops the arm short of it, the lift times out and goes on
+GRIPPER_RADIUS = robot.LINK_CAPSULES[-1][2]  # m, the gripper capsule around the fingers (0.045)
 
 
 class NoStandPoint(ValueError):
@@ -146,9 +147,13 @@ def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: flo
     world_T_base = robot.arm_base_in_world(float(pose[0]), float(pose[1]), float(pose[2]))
     offset = np.array([grasp_height, 0.0, 0.0, 1.0])  # the base in the tool frame (sim/gripper.py)
     for s in np.linspace(0.0, 1.0, samples):
-        base = (world_T_base @ tool_pose(q + s * (q_home - q)) @ offset)[:3]
+        T = world_T_base @ tool_pose(q + s * (q_home - q))
+        base = (T @ offset)[:3]
         over = surface.footprint_distance(base[:2]) < obj.radius + SWEEP_MARGIN
         if over and base[2] < surface.height + SWEEP_MARGIN:
+            return True
+        tcp = T[:3, 3]  # the fingers swing down as the tool turns toward its home orientation
+        if surface.footprint_distance(tcp[:2]) < GRIPPER_RADIUS + SWEEP_MARGIN and tcp[2] - GRIPPER_RADIUS < surface.height + SWEEP_MARGIN:
             return True
     return False
 
@@ -169,7 +174,8 @@ def lift_pose(grasp: np.ndarray, sc: Scenario, base_xyz, radius: float, lift: fl
     if surface is None:
         return out
     s = 0.0
-    while s < LIFT_BACKOFF_MAX and surface.footprint_distance(base[:2] + s * back) < radius + LIFT_BACKOFF_MARGIN:
+    clear = max(radius, GRIPPER_RADIUS) + LIFT_BACKOFF_MARGIN  # the object and the fingers around it
+    while s < LIFT_BACKOFF_MAX and surface.footprint_distance(base[:2] + s * back) < clear:
         s += 0.01
     return offset_along_approach(out, -s)
 

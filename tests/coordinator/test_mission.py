@@ -235,8 +235,8 @@ def test_every_phase_change_has_a_reason(scenario):
 
 
 def test_the_lift_draws_the_object_back_beyond_its_surface_edge():
-    # The 30 cm bottle 15 cm in on the 1.0 m shelf: lifted 6 cm and drawn back until its side is
-    # 2 cm beyond the shelf's edge, so the joint-space retract that follows cannot sweep it
+    # The 30 cm bottle 15 cm in on the 1.0 m shelf: lifted 6 cm and drawn back until it and the
+    # gripper around it are 2 cm beyond the shelf's edge, so the joint-space retract that follows cannot sweep it
     # through the shelf (it did, 6 cm deep, before; docs/coordinator.md).
     from tests.conftest import ROOT
 
@@ -247,5 +247,5 @@ def test_the_lift_draws_the_object_back_beyond_its_surface_edge():
     lift = grasping.lift_pose(grasp, sc, bottle.position, bottle.radius)
     assert lift[2, 3] == pytest.approx(grasp[2, 3] + grasping.LIFT_HEIGHT)
     base_after = bottle.position[:2] + (lift[:2, 3] - grasp[:2, 3])
-    assert shelf.footprint_distance(base_after) >= bottle.radius + grasping.LIFT_BACKOFF_MARGIN
+    assert shelf.footprint_distance(base_after) >= grasping.GRIPPER_RADIUS + grasping.LIFT_BACKOFF_MARGIN
     assert np.linalg.norm(lift[:2, 3] - grasp[:2, 3]) <= grasping.LIFT_BACKOFF_MAX + 1e-9
