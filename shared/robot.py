@@ -42,6 +42,9 @@ LASER_RESOLUTION = 0.01  # m, centimetre mode
 # --- KUKA LWR 4 on the platform ----------------------------------------------
 ARM_MOUNT = (0.05, 0.0, 0.62)  # x, y, z of the arm base in the platform frame (base z up)
 TOOL_OFFSET = 0.16  # m, flange to the tool centre point (PG70 with fingers)
+# The platform body the arm stands on: a cylinder of FOOTPRINT_RADIUS from the floor up to the arm
+# base (ARM_MOUNT z). The arm's links other than its base column must stay out of it.
+PLATFORM_BODY_HEIGHT = 0.62  # m
 # rad, the retract configuration: folded forward over the base, the tool 0.42 m ahead of the
 # arm base at 0.2 m above it, pointing down. docs/arm.md shows the older example (0, 0.6, 0, -1.6, 0, 0.9, 0),
 # which folds the arm backwards (tool 0.55 m behind the base, outside the footprint) and
@@ -112,6 +115,22 @@ def camera_in_tool() -> np.ndarray:
 # from any horizontal approach direction, so the marker needs no orientation in the scenario.
 MARKER_BAND_HEIGHT = 0.04  # m, height of the green band (a bottle label)
 MARKER_HEIGHT_FRACTION = 0.5  # band centre at this fraction of the object height: the grasp height
+# ... but never so low that a horizontal side grasp drags the wrist (capsule radius 0.055 m) and the
+# gripper over the surface the object stands on: the band (and the grasp) sits at least this high
+# above the object's base, as long as the fingers keep GRASP_TOP_MARGIN below the object's top.
+SIDE_GRASP_MIN_HEIGHT = 0.075  # m: wrist capsule 0.055 m + 2 cm
+GRASP_TOP_MARGIN = 0.02  # m, tool centre point at least this far below the object's top
+
+
+def marker_height(object_height: float) -> float:
+    """Height (m) of the marker band's centre above an object's base: where it is side-grasped.
+
+    Half the height for tall objects (the paper's bottle: 0.125 m of 0.25 m); for short ones
+    (under 0.15 m) raised to SIDE_GRASP_MIN_HEIGHT so the wrist and the gripper clear the surface,
+    but kept GRASP_TOP_MARGIN below the top (docs/arm.md §7).
+    """
+    half = MARKER_HEIGHT_FRACTION * object_height
+    return max(half, min(SIDE_GRASP_MIN_HEIGHT, object_height - GRASP_TOP_MARGIN))
 # Pre-grasp pose of the visual servo: the tool point this far before the object's axis, on the
 # horizontal line through the marker centre; the coordinator then moves the tool this far forward.
 PREGRASP_STANDOFF = 0.10  # m

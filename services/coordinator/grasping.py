@@ -13,6 +13,7 @@ import numpy as np
 
 from shared import robot
 from shared.dynamics.params import PlatformParams
+from shared.kinematics import tool_pose
 from shared.scenario import Scenario
 
 # Horizontal distance from the platform origin to the grasp point. The stand point
@@ -27,8 +28,16 @@ STAND_CANDIDATES = 72  # directions tried around the target (every 5 degrees)
 STAND_DISTANCE_MAX = 0.92  # m, the farthest stand point tried (a wide place box needs more room)
 OPEN_CLEARANCE = 1.2  # m, clearance beyond this counts as open floor
 OPENNESS_WEIGHT = 2.0  # m of driving worth one metre of clearance
-PLACE_DROP = 0.015  # m, the object is released this far above the place surface
+AVOID_SEPARATION = 0.30  # m, a retry stands at least this far from the stand points already tried
+PLACE_DROP = 0.015  # m, default clearance of place_pose (the object's base over the place)
+PLACE_HOVER = 0.05  # m, the object is brought this far over the place, then lowered
+PLACE_SET_DOWN = 0.003  # m, lowered to this (the simulator's resting tolerance is 5 mm below)
+WITHDRAW_RISE = 0.03  # m, the open gripper rises this much while backing off the placed object
 LIFT_HEIGHT = 0.06  # m, lifted after the grasp before retracting
+LIFT_BACKOFF_MARGIN = 0.02  # m, the lifted object is drawn back this far beyond the surface's edge
+SWEEP_MARGIN = 0.005  # m, a retract passing the surface's edge closer than this counts as sweeping it
+LIFT_BACKOFF_MAX = 0.25  # m; where the elbow limit stops the arm short of it, the lift times out and goes on
+GRIPPER_RADIUS = robot.LINK_CAPSULES[-1][2]  # m, the gripper capsule around the fingers (0.045)
 
 
 class NoStandPoint(ValueError):
@@ -55,19 +64,23 @@ def clearance(sc: Scenario, p_xy, ignore_around=None) -> float:
     return best
 
 
-def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, travel=None) -> np.ndarray:
+def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, avoid=(), travel=None) -> np.ndarray:
     """The best clear floor point at ``distance`` from the target, seen from ``from_xy``.
 
-    Best: short to drive to, and open (clearance counts up to OPEN_CLEARANCE), so
+    Best: short to drive to, and open (clearance counts up to OPENNESS_WEIGHT), so
     the platform is not sent into a pocket between obstacles it cannot settle in.
     ``travel`` (optional): floor point -> the length of the way there (inf: no way), from the
     route planner; without it, the straight-line distance from ``from_xy`` counts, which
     prefers the side facing the start even when that side cannot be reached.
     When no direction is clear at ``distance``, farther rings are tried up to
-    STAND_DISTANCE_MAX. Raises NoStandPoint when every one is blocked.
+    STAND_DISTANCE_MAX. ``avoid``: stand points already tried (a retry); a point
+    within AVOID_SEPARATION of one is taken only when no other is clear. Raises
+    NoStandPoint when every one is blocked: the target cannot be reached at all.
     """
     target = np.asarray(target_xy, dtype=float)[:2]
     start = np.asarray(from_xy, dtype=float)[:2]
+    tried = [np.asarray(a, dtype=float)[:2] for a in avoid]
+    fallback = None
     for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.02):
         best, best_cost = None, math.inf
         for k in range(STAND_CANDIDATES):
@@ -80,10 +93,16 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
                 continue  # no way leads there
             openness = min(clearance(sc, p, ignore_around=target), OPEN_CLEARANCE)
             cost = way - OPENNESS_WEIGHT * openness
+            if any(float(np.linalg.norm(p - q)) < AVOID_SEPARATION for q in tried):
+                if fallback is None or cost < fallback[1]:
+                    fallback = (p, cost)
+                continue
             if cost < best_cost:
                 best, best_cost = p, cost
         if best is not None:
             return best
+    if fallback is not None:
+        return fallback[0]  # only tried points are clear: the same again beats giving up
     raise NoStandPoint(f"no clear stand point within {STAND_DISTANCE_MAX} m of {target.tolist()}")
 
 
@@ -114,6 +133,59 @@ def lifted(T: np.ndarray, height: float = LIFT_HEIGHT) -> np.ndarray:
     return out
 
 
+def support_of(sc: Scenario, base_xyz):
+    """The obstacle an object (its base ``base_xyz``) stands on, or None (the floor)."""
+    base = np.asarray(base_xyz, dtype=float)
+    for ob in sc.obstacles:
+        if ob.footprint_distance(base[:2]) <= 0.0 and abs(ob.height - base[2]) <= 0.01:
+            return ob
+    return None
+
+
+def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: float, samples: int = 24) -> bool:
+    """Whether the joint-space retract (Eq. 33: a straight line in joint space to ``q_home``) from
+    ``q`` would carry the held object ``obj`` (grasped ``grasp_height`` above its base, tool x
+    down) below the top of the surface it was picked from while still over it."""
+    surface = support_of(sc, obj.position)
+    if surface is None:
+        return False
+    q, q_home = np.asarray(q, dtype=float), np.asarray(q_home, dtype=float)
+    world_T_base = robot.arm_base_in_world(float(pose[0]), float(pose[1]), float(pose[2]))
+    offset = np.array([grasp_height, 0.0, 0.0, 1.0])  # the base in the tool frame (sim/gripper.py)
+    for s in np.linspace(0.0, 1.0, samples):
+        T = world_T_base @ tool_pose(q + s * (q_home - q))
+        base = (T @ offset)[:3]
+        over = surface.footprint_distance(base[:2]) < obj.radius + SWEEP_MARGIN
+        if over and base[2] < surface.height + SWEEP_MARGIN:
+            return True
+        tcp = T[:3, 3]  # the fingers swing down as the tool turns toward its home orientation
+        if surface.footprint_distance(tcp[:2]) < GRIPPER_RADIUS + SWEEP_MARGIN and tcp[2] - GRIPPER_RADIUS < surface.height + SWEEP_MARGIN:
+            return True
+    return False
+
+
+def lift_pose(grasp: np.ndarray, sc: Scenario, base_xyz, radius: float, lift: float = LIFT_HEIGHT) -> np.ndarray:
+    """The tool pose after a grasp: ``lift`` up and drawn back along the approach until the
+    object (base ``base_xyz``, ``radius``) is beyond the edge of the surface it stood on.
+
+    The top level then retracts the arm in joint space (Eq. 33), which carries the tool down
+    and back toward the platform: an object still over the surface would be swept through its
+    edge (a 30 cm bottle 15 cm in on a 1.0 m shelf did so, before this).
+    """
+    base = np.asarray(base_xyz, dtype=float)
+    back = -np.asarray(grasp[:2, 2], dtype=float)
+    back = back / max(float(np.linalg.norm(back)), 1e-9)
+    surface = support_of(sc, base)
+    out = lifted(grasp, lift)
+    if surface is None:
+        return out
+    s = 0.0
+    clear = max(radius, GRIPPER_RADIUS) + LIFT_BACKOFF_MARGIN  # the object and the fingers around it
+    while s < LIFT_BACKOFF_MAX and surface.footprint_distance(base[:2] + s * back) < clear:
+        s += 0.01
+    return offset_along_approach(out, -s)
+
+
 def grasp_pose(grasp_point, stand_xy) -> np.ndarray:
     """Tool pose with the tool centre at the grasp point, approaching from the stand point."""
     grasp_point = np.asarray(grasp_point, dtype=float)
@@ -125,10 +197,10 @@ def pregrasp_pose(grasp: np.ndarray, standoff: float = robot.PREGRASP_STANDOFF) 
     return offset_along_approach(grasp, -standoff)
 
 
-def place_pose(place_xyz, grasp_height: float, stand_xy) -> np.ndarray:
-    """Tool pose that holds the object's base ``PLACE_DROP`` above the place point."""
+def place_pose(place_xyz, grasp_height: float, stand_xy, clearance: float = PLACE_DROP) -> np.ndarray:
+    """Tool pose that holds the object's base ``clearance`` above the place point."""
     p = np.asarray(place_xyz, dtype=float)
-    tool = p + np.array([0.0, 0.0, grasp_height + PLACE_DROP])
+    tool = p + np.array([0.0, 0.0, grasp_height + clearance])
     return approach_frame(tool, p[:2] - np.asarray(stand_xy, dtype=float)[:2])
 
 

@@ -7,18 +7,28 @@ retract, approach the place, place, next):
     servo     the visual servo aligns the tool with the marker (§V-A)
     reach     the tool moves the stand-off forward, onto the grasp point
     close     the gripper closes; the grasp must hold
-    lift      the tool lifts the object a little
-    transport platform → stand point of the place; tool → place pose
-              (the top level retracts the arm first, Eq. 6-7, then drives)
+    lift      the tool lifts the object a little and draws it back off its surface
+    transport platform → stand point of the place; tool → the object held
+              PLACE_HOVER over the place (the top level retracts the arm
+              first, Eq. 6-7, then drives)
+    lower     the tool lowers the object onto the surface until its base is
+              PLACE_SET_DOWN over the place or it stops descending (contact)
     release   the gripper opens
-    withdraw  the tool backs off the placed object; then the next task
+    withdraw  the tool backs off the placed object, rising; then the next task
     done      no target: the arm retracts and the platform stays
 
 The top-level weights (Eq. 3-7) come from the distance to the platform target
 alone; the phases only choose the targets, as in the paper (§V-B: "a new
-target is given"). A marker that is never seen, a servo that does not
-converge, or a grasp that does not hold is retried ``max_retries`` times; then
-the task is reported failed and the mission goes on.
+target is given"). No phase waits forever: every phase has a time-out, and
+approach and transport (the long ones) also a progress check (the platform's
+distance to its stand point plus the tool's to its target must shrink by
+PROGRESS_STEP every STALL_S). A marker that is never seen, a servo that does
+not converge, a grasp that does not hold or an approach that stalls is
+retried ``max_retries`` times from a different stand point; a place that
+stalls is retried from a different place stand point. Then the task is
+reported failed with a code (``TaskRecord.failure``, docs/coordinator.md) and
+the mission goes on. Every phase change is recorded with its reason
+(``Mission.transitions``; the service logs them).
 """
 
 from __future__ import annotations
@@ -48,11 +58,28 @@ ALIGNED_HOLD_S = 0.5  # aligned this long before reaching in
 SERVO_TIMEOUT_S = 25.0
 REACH_TIMEOUT_S = 6.0
 CLOSE_TIMEOUT_S = 3.0
-LIFT_TIMEOUT_S = 4.0
+LIFT_TIMEOUT_S = 6.0
 RELEASE_OPEN_FRACTION = 0.8
 RELEASE_TIMEOUT_S = 3.0
 WITHDRAW_TIMEOUT_S = 4.0
+LOWER_TIMEOUT_S = 8.0
+LOWER_TOL = 0.006  # m, the set-down pose is reached
+APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
+TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
+STALL_S = 20.0  # approach / transport: no progress this long is a stall (a person may block the way a while)
+PROGRESS_STEP = 0.02  # m, what counts as progress in STALL_S
 MAX_RETRIES = 2
+
+# TaskRecord.failure codes (docs/coordinator.md, docs/outputs.md tasks[].failure)
+MARKER_NOT_SEEN = "marker_not_seen"
+MARKER_LOST = "marker_lost"
+SERVO_TIMEOUT = "timeout"
+GRASP_MISSED = "grasp_missed"
+GRASP_SLIPPED = "grasp_slipped"
+UNREACHABLE = "unreachable_stand_point"
+APPROACH_STALLED = "timeout"
+PLACE_BLOCKED = "place_blocked"
+ROUTE_UNREACHABLE = "unreachable"  # the route layer (plan/route) finds no way to the platform target
 
 
 class Observation(NamedTuple):
@@ -60,7 +87,7 @@ class Observation(NamedTuple):
 
     t [s] sim time; pose (3,) estimated x, y, theta; tool (4,4) tool pose in the
     world from FK and the estimated pose; opening [m]; holding: object name or None;
-    marker_visible, marker_aligned from perception/marker.
+    marker_visible, marker_aligned from perception/marker; q (7,) joint angles, or None.
     """
 
     t: float
@@ -73,6 +100,7 @@ class Observation(NamedTuple):
     w_acquisition: float
     # plan/route (platform control's route layer): the platform target it cannot reach, or None
     unreachable_target: np.ndarray | None = None
+    q: np.ndarray | None = None
 
 
 class Plan(NamedTuple):
@@ -89,13 +117,30 @@ class Plan(NamedTuple):
 
 @dataclass
 class TaskRecord:
+    """How a task went. failed: why it failed (text) or None; failure: the code (see above);
+    attempts: pick attempts started (1 + retries); place_attempts: place stand points tried."""
+
     pick: str
     picked: bool = False
     placed: bool = False
     failed: str | None = None
+    failure: str | None = None
     retries: int = 0
+    attempts: int = 0
+    place_attempts: int = 0
     t_picked_s: float | None = None
     t_placed_s: float | None = None
+    t_arrived_s: float | None = None  # first time the tool reached the pre-grasp (the platform has arrived)
+
+
+class Transition(NamedTuple):
+    """A phase change: time [s], task index, from and to phase, why."""
+
+    t: float
+    task: int
+    old: str
+    new: str
+    reason: str
 
 
 @dataclass
@@ -114,14 +159,20 @@ class Mission:
     _grasp: np.ndarray | None = None
     _pregrasp: np.ndarray | None = None
     _place_stand: np.ndarray | None = None
-    _place: np.ndarray | None = None
+    _place: np.ndarray | None = None  # the hover pose over the place (transport's target)
+    _set_down: np.ndarray | None = None  # the pose that sets the object on the surface (lower's target)
     _close: bool = False
+    _backed_off: bool = False
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
     # stand points by the length of the way there over the route planner's map (False: by the
     # straight line, as before the route layer)
     stand_by_travel: bool = True
     _grid: GridMap | None = None
+    _progress: tuple[float, float] | None = None  # (time of the last progress, best measure so far)
+    _tried_stands: list[np.ndarray] = field(default_factory=list)
+    _tried_place_stands: list[np.ndarray] = field(default_factory=list)
+    transitions: list[Transition] = field(default_factory=list)
 
     def __post_init__(self):
         self.records = [TaskRecord(t.pick) for t in self.scenario.tasks]
@@ -132,19 +183,38 @@ class Mission:
             self._grid = grid_from_scenario(self.scenario)
             travel_distances(self._grid, self.scenario.robot.start[:2])
 
-    def _stand_point(self, target_xy, obs: Observation) -> np.ndarray:
+    def _stand_point(self, target_xy, obs: Observation, avoid=()) -> np.ndarray:
+        """grasping.stand_point, by the way there over the planner's map when stand_by_travel;
+        ``avoid``: the stand points already tried for this task. Raises grasping.NoStandPoint."""
         if self._grid is None:
-            return grasping.stand_point(self.scenario, target_xy, obs.pose[:2])
+            return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], avoid=avoid)
         grid = self._grid
         dist = travel_distances(grid, obs.pose[:2])
-        return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], travel=lambda p: dist[grid.cell(p)])
+        return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], avoid=avoid, travel=lambda p: dist[grid.cell(p)])
 
     # -- helpers -------------------------------------------------------------
-    def _enter(self, phase: str, t: float) -> None:
+    def _enter(self, phase: str, t: float, reason: str) -> None:
+        task = min(self.task, len(self.records) - 1)  # "done" is logged under the last task
+        self.transitions.append(Transition(t, task, self.phase, phase, reason))
         self.phase = phase
         self._entered = t
         self._aligned_since = None
         self._unseen_since = None
+        self._progress = None
+        self._settle_ref = None
+
+    def _stalled(self, obs: Observation, platform_target: np.ndarray | None, tool_target: np.ndarray | None) -> bool:
+        """No progress for STALL_S: the platform's distance to its target plus the tool's to its own
+        has not shrunk by PROGRESS_STEP (the progress check of the long phases)."""
+        measure = 0.0
+        if platform_target is not None:
+            measure += float(np.linalg.norm(obs.pose[:2] - platform_target))
+        if tool_target is not None:
+            measure += grasping.pose_distance(obs.tool, tool_target)[0]
+        if self._progress is None or measure <= self._progress[1] - PROGRESS_STEP:
+            self._progress = (obs.t, measure)
+            return False
+        return obs.t - self._progress[0] >= STALL_S
 
     def _since(self, t: float) -> float:
         return t - self._entered
@@ -153,54 +223,76 @@ class Mission:
         return self.scenario.object(self.scenario.tasks[self.task].pick)
 
     def _grasp_height(self) -> float:
-        return robot.MARKER_HEIGHT_FRACTION * self._object().height
+        return robot.marker_height(self._object().height)
 
-    def _plan_pick(self, obs: Observation) -> None:
+    def _plan_pick(self, obs: Observation) -> bool:
+        """Stand point, grasp and pre-grasp for the task's object, from a stand point not tried yet
+        for this task; False (the task failed: unreachable) when there is none at all."""
         obj = self._object()
         grasp_point = obj.position + np.array([0.0, 0.0, self._grasp_height()])
-        self._stand = self._stand_point(obj.position[:2], obs)
+        try:
+            self._stand = self._stand_point(obj.position[:2], obs, self._tried_stands)
+        except grasping.NoStandPoint as e:
+            self._fail(obs, UNREACHABLE, str(e))
+            return False
+        self._tried_stands.append(self._stand)
+        self.records[self.task].attempts += 1
         self._grasp = grasping.grasp_pose(grasp_point, self._stand)
         self._pregrasp = grasping.pregrasp_pose(self._grasp)
         self._tool_target = self._pregrasp
         self._close = False
+        return True
 
-    def _plan_place(self, obs: Observation) -> None:
+    def _plan_place(self, obs: Observation) -> bool:
+        """Place stand point (not tried yet for this task) and place pose; False (failed) when there is none."""
         place = self.scenario.tasks[self.task].place
-        self._place_stand = self._stand_point(place[:2], obs)
-        self._place = grasping.place_pose(place, self._grasp_height(), self._place_stand)
+        try:
+            self._place_stand = self._stand_point(place[:2], obs, self._tried_place_stands)
+        except grasping.NoStandPoint as e:
+            self._fail(obs, UNREACHABLE, f"place: {e}")
+            return False
+        self._tried_place_stands.append(self._place_stand)
+        self.records[self.task].place_attempts += 1
+        self._place = grasping.place_pose(place, self._grasp_height(), self._place_stand, grasping.PLACE_HOVER)
+        self._set_down = grasping.place_pose(place, self._grasp_height(), self._place_stand, grasping.PLACE_SET_DOWN)
         self._tool_target = self._place
+        return True
 
-    def _retry(self, obs: Observation, why: str) -> None:
+    def _start_pick(self, obs: Observation, reason: str) -> None:
+        if self._plan_pick(obs):
+            self._enter("approach", obs.t, reason)
+
+    def _retry(self, obs: Observation, why: str, code: str) -> None:
         rec = self.records[self.task]
         rec.retries += 1
         if rec.retries > self.max_retries:
-            rec.failed = why
-            self._next_task(obs)
+            self._fail(obs, code, why)
             return
-        self._plan_pick(obs)
-        self._enter("approach", obs.t)
+        self._start_pick(obs, f"retry {rec.retries}/{self.max_retries} from another stand point: {why}")
 
-    def _next_task(self, obs: Observation) -> None:
+    def _fail(self, obs: Observation, code: str, why: str) -> None:
+        rec = self.records[self.task]
+        rec.failed, rec.failure = why, code
+        self._next_task(obs, f"task failed ({code}): {why}")
+
+    def _next_task(self, obs: Observation, reason: str) -> None:
         self.task += 1
         self._close = False
+        self._tried_stands, self._tried_place_stands = [], []
         if self.task >= len(self.scenario.tasks):
-            self._enter("done", obs.t)
+            self._enter("done", obs.t, reason + "; no task left")
             return
-        self._plan_pick(obs)
-        self._enter("approach", obs.t)
+        self._start_pick(obs, reason + "; next task")
 
     # -- the step -----------------------------------------------------------
     def update(self, obs: Observation) -> Plan:
         if not self._started and self.phase != "done":
             self._started = True
-            self._plan_pick(obs)
-            self._enter("approach", obs.t)
+            self._start_pick(obs, "mission start")
         if obs.marker_visible:
             self._marker_seen_at = obs.t
         if self._target_unreachable(obs):
-            self.records[self.task].failed = "unreachable"
-            self._close = False
-            self._next_task(obs)
+            self._fail(obs, ROUTE_UNREACHABLE, ROUTE_UNREACHABLE)
             return self.plan()
         getattr(self, f"_phase_{self.phase}")(obs)
         return self.plan()
@@ -214,7 +306,7 @@ class Mission:
     def plan(self) -> Plan:
         if self.phase == "done":
             return Plan("done", None, None, None, False, False, False)
-        transport = self.phase in ("transport", "release", "withdraw")
+        transport = self.phase in ("transport", "lower", "release", "withdraw")
         platform_target = self._place_stand if transport else self._stand
         return Plan(self.phase, self.task, platform_target, self._tool_target, self.phase == "servo", self._close, True)
 
@@ -236,63 +328,113 @@ class Mission:
     def _phase_approach(self, obs: Observation) -> None:
         if not self._acquired(obs, self._pregrasp, PREGRASP_TOL):
             self._unseen_since = None
+            if self._since(obs.t) >= APPROACH_TIMEOUT_S:
+                self._retry(obs, f"approach: pre-grasp not reached in {APPROACH_TIMEOUT_S:.0f} s", APPROACH_STALLED)
+            elif self._stalled(obs, self._stand, self._pregrasp):
+                self._retry(obs, f"approach: no progress toward the stand point and pre-grasp in {STALL_S:.0f} s", APPROACH_STALLED)
             return
+        rec = self.records[self.task]
+        if rec.t_arrived_s is None:
+            rec.t_arrived_s = obs.t
         if obs.marker_visible:
-            self._enter("servo", obs.t)
+            self._enter("servo", obs.t, "at the pre-grasp, marker in view")
             return
         if self._unseen_since is None:
             self._unseen_since = obs.t
         elif obs.t - self._unseen_since >= MARKER_UNSEEN_S:
-            self._retry(obs, "marker never seen")
+            self._retry(obs, "marker never seen", MARKER_NOT_SEEN)
 
     def _phase_servo(self, obs: Observation) -> None:
         if self._marker_seen_at is None or obs.t - self._marker_seen_at >= MARKER_LOST_S:
-            self._retry(obs, "marker lost during the visual servo")
+            self._retry(obs, "marker lost during the visual servo", MARKER_LOST)
             return
         if obs.marker_visible and obs.marker_aligned:
             if self._aligned_since is None:
                 self._aligned_since = obs.t
             elif obs.t - self._aligned_since >= ALIGNED_HOLD_S:
                 self._tool_target = grasping.offset_along_approach(obs.tool, robot.PREGRASP_STANDOFF)
-                self._enter("reach", obs.t)
+                self._enter("reach", obs.t, f"marker aligned for {ALIGNED_HOLD_S} s")
                 return
         else:
             self._aligned_since = None
         if self._since(obs.t) >= SERVO_TIMEOUT_S:
-            self._retry(obs, "visual servo did not converge")
+            self._retry(obs, "visual servo did not converge", SERVO_TIMEOUT)
 
     def _phase_reach(self, obs: Observation) -> None:
         dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
         if dp <= REACH_TOL or self._since(obs.t) >= REACH_TIMEOUT_S:
             self._close = True
-            self._enter("close", obs.t)
+            why = "grasp point reached" if dp <= REACH_TOL else f"reach time-out ({REACH_TIMEOUT_S} s, {100 * dp:.1f} cm short)"
+            self._enter("close", obs.t, why)
 
     def _phase_close(self, obs: Observation) -> None:
         rec = self.records[self.task]
         if obs.holding == rec.pick:
             rec.picked, rec.t_picked_s = True, obs.t
             self._tool_target = grasping.lifted(self._tool_target)
-            self._enter("lift", obs.t)
+            self._backed_off = False
+            self._enter("lift", obs.t, "object held")
         elif self._since(obs.t) >= CLOSE_TIMEOUT_S:
             self._close = False
-            self._retry(obs, "grasp did not hold")
+            self._retry(obs, "grasp did not hold", GRASP_MISSED)
 
     def _phase_lift(self, obs: Observation) -> None:
         dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
+        if obs.holding != self.records[self.task].pick:
+            self._close = False
+            self._fail(obs, GRASP_SLIPPED, "object slipped out during the lift")
+            return
         if dp <= LIFT_TOL or self._since(obs.t) >= LIFT_TIMEOUT_S:
-            self._plan_place(obs)
-            self._enter("transport", obs.t)
+            obj = self._object()
+            if not self._backed_off and obs.q is not None and grasping.retract_sweeps_surface(
+                    self.scenario, obs.pose, obs.q, self.scenario.robot.arm_home, obj, self._grasp_height()):
+                # The joint-space retract (Eq. 33) would carry the object down through its surface's
+                # edge: draw it back beyond the edge first.
+                self._backed_off = True
+                self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.radius, lift=0.0)
+                self._enter("lift", obs.t, "the retract would sweep the object through its surface: drawing it back first")
+                return
+            if self._plan_place(obs):
+                self._enter("transport", obs.t, "lifted" if dp <= LIFT_TOL else f"lift time-out ({LIFT_TIMEOUT_S} s)")
 
     def _phase_transport(self, obs: Observation) -> None:
         rec = self.records[self.task]
         if obs.holding != rec.pick:
-            rec.failed = "object dropped during transport"
             self._close = False
-            self._next_task(obs)
+            self._fail(obs, GRASP_SLIPPED, "object dropped during transport")
             return
         if self._acquired(obs, self._place, PLACE_TOL) or self._settled_near(obs, self._place, PLACE_SETTLED_TOL):
+            self._tool_target = self._set_down
+            self._enter("lower", obs.t, f"object {100 * grasping.PLACE_HOVER:.0f} cm over the place")
+            return
+        timed_out = self._since(obs.t) >= TRANSPORT_TIMEOUT_S
+        if timed_out or self._stalled(obs, self._place_stand, self._place):
+            why = f"time-out ({TRANSPORT_TIMEOUT_S:.0f} s)" if timed_out else f"no progress in {STALL_S:.0f} s"
+            dp, _ = grasping.pose_distance(obs.tool, self._place)
+            why = f"place not reached: {why}, object {100 * dp:.1f} cm from its place pose"
+            if rec.place_attempts > self.max_retries:
+                self._close = False  # the object is let go where it is: a stated failure, not a wait
+                self._fail(obs, PLACE_BLOCKED, why)
+            elif self._plan_place(obs):
+                self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
+
+    def _phase_lower(self, obs: Observation) -> None:
+        """Down onto the surface: release at the set-down height, or where the object stops descending."""
+        if obs.holding != self.records[self.task].pick:
             self._close = False
-            self._enter("release", obs.t)
+            self._fail(obs, GRASP_SLIPPED, "object dropped while lowering it")
+            return
+        dp, _ = grasping.pose_distance(obs.tool, self._set_down)
+        if dp <= LOWER_TOL:
+            why = "set down: place height reached"
+        elif self._settled_near(obs, self._set_down, PLACE_SETTLED_TOL):
+            why = f"set down: the object stopped descending {100 * dp:.1f} cm from the place height (contact)"
+        elif self._since(obs.t) >= LOWER_TIMEOUT_S:
+            why = f"lower time-out ({LOWER_TIMEOUT_S} s, {100 * dp:.1f} cm from the place height)"
+        else:
+            return
+        self._close = False
+        self._enter("release", obs.t, why)
 
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None
@@ -300,13 +442,18 @@ class Mission:
             rec = self.records[self.task]
             rec.placed = obs.holding is None
             rec.t_placed_s = obs.t
-            self._tool_target = grasping.offset_along_approach(self._place, -1.5 * robot.PREGRASP_STANDOFF)
-            self._enter("withdraw", obs.t)
+            # back off along the approach and up: the open fingers never push the object across the surface
+            self._tool_target = grasping.lifted(grasping.offset_along_approach(self._set_down, -1.5 * robot.PREGRASP_STANDOFF),
+                                                grasping.WITHDRAW_RISE)
+            self._enter("withdraw", obs.t, "gripper open" if opened else f"release time-out ({RELEASE_TIMEOUT_S} s)")
 
     def _phase_withdraw(self, obs: Observation) -> None:
         dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
         if dp <= LIFT_TOL or self._since(obs.t) >= WITHDRAW_TIMEOUT_S:
-            self._next_task(obs)
+            rec = self.records[self.task]
+            if not rec.placed and rec.failure is None:
+                rec.failed, rec.failure = "the object was still held after the release", PLACE_BLOCKED
+            self._next_task(obs, "withdrawn" if dp <= LIFT_TOL else f"withdraw time-out ({WITHDRAW_TIMEOUT_S} s)")
 
     def _phase_done(self, obs: Observation) -> None:
         pass

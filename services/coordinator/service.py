@@ -23,8 +23,9 @@ from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, toplevel_comp
 from shared.kinematics import tool_pose
 from shared.runtime import Input, Service, StepContext
 
-# No target (mission done): the arm retracts and the platform has nothing to reach.
 log = logging.getLogger("mobman.coordinator")
+
+# No target (mission done): the arm retracts and the platform has nothing to reach.
 
 UNTRACKED = "pose not trusted"  # stop reason while state/pose.tracking is false
 NO_TARGET_ALPHA = np.array([-1.0, -1.0, 1.0])
@@ -120,7 +121,9 @@ class Coordinator(Service):
             "stop": stop,
             "stop_reason": reason or "",
             "tasks": [
-                {"pick": r.pick, "picked": r.picked, "placed": r.placed, "failed": r.failed or "", "retries": r.retries}
+                {"pick": r.pick, "picked": r.picked, "placed": r.placed, "failed": r.failed or "", "retries": r.retries,
+                 "failure": r.failure or "", "attempts": r.attempts, "place_attempts": r.place_attempts,
+                 "t_arrived_s": r.t_arrived_s}
                 for r in self.mission.records
             ],
         }
@@ -159,9 +162,11 @@ class Coordinator(Service):
             marker_aligned=aligned,
             w_acquisition=float(self.w[ACQUISITION]),
             unreachable_target=_unreachable_target(ctx.inputs[keys.ROUTE] if ctx.fresh(keys.ROUTE) else None),
+            q=np.asarray(q, dtype=float),
         )
         plan = self.mission.update(obs)
         self.last_plan = plan
+        self._log_transitions()
         if plan.target_present and plan.platform_target is not None:
             d_tar = float(np.linalg.norm(pose[:2] - plan.platform_target))
             alpha, gamma = toplevel_competition(d_tar, q, self.q_home, self.params)
@@ -187,6 +192,13 @@ class Coordinator(Service):
                 "tool_xyz": obs.tool[:3, 3].tolist(),
             },
         }
+
+    def _log_transitions(self) -> None:
+        """Every phase change, with its reason, into the log (then dropped: the log is the record)."""
+        for tr in self.mission.transitions:
+            name = self.scenario.tasks[tr.task].pick if tr.task < len(self.scenario.tasks) else "-"
+            log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
+        self.mission.transitions.clear()
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         plan = self.last_plan or self.mission.plan()

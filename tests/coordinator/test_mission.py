@@ -47,6 +47,7 @@ def test_grasp_frame_approaches_horizontally_with_horizontal_fingers():
 def test_place_pose_holds_the_object_just_above_the_place(scenario):
     T = grasping.place_pose([7.0, 1.5, 0.40], 0.125, [6.3, 1.5])
     assert T[2, 3] == pytest.approx(0.40 + 0.125 + grasping.PLACE_DROP)
+    assert grasping.place_pose([7.0, 1.5, 0.40], 0.125, [6.3, 1.5], 0.05)[2, 3] == pytest.approx(0.40 + 0.125 + 0.05)
 
 
 def run_to(mis, phase, t, tool, **kw):
@@ -75,11 +76,16 @@ def test_a_whole_task_goes_through_every_phase(scenario):
     place_stand, place = plan.platform_target, plan.tool_target
     assert place_stand[0] > 5.0 and plan.gripper_close
     run_to(mis, "transport", 4.0, np.eye(4), holding="bottle")
-    plan = run_to(mis, "release", 5.0, place, holding="bottle")
+    plan = run_to(mis, "lower", 5.0, place, holding="bottle")
+    set_down = plan.tool_target
+    assert plan.gripper_close and set_down[2, 3] == pytest.approx(place[2, 3] - grasping.PLACE_HOVER + grasping.PLACE_SET_DOWN)
+    assert np.allclose(set_down[:2, 3], place[:2, 3])  # straight down
+    plan = run_to(mis, "release", 5.5, set_down, holding="bottle")
     assert not plan.gripper_close
-    run_to(mis, "withdraw", 6.0, place, holding=None, opening=robot.GRIPPER_MAX_OPENING)
+    plan = run_to(mis, "withdraw", 6.0, set_down, holding=None, opening=robot.GRIPPER_MAX_OPENING)
+    assert plan.tool_target[2, 3] == pytest.approx(set_down[2, 3] + grasping.WITHDRAW_RISE)  # backs off rising
     assert mis.records[0].placed
-    plan = run_to(mis, "done", 10.5, place)
+    plan = run_to(mis, "done", 10.5, set_down)
     assert not plan.target_present and mis.finished
 
 
@@ -147,7 +153,23 @@ def test_release_when_the_arm_settles_just_outside_the_tight_tolerance(scenario)
         assert mis.update(obs(t, near, holding="bottle")).phase == "transport"
         t += 0.05
     t += 0.3
-    assert mis.update(obs(t, near, holding="bottle")).phase == "release"
+    assert mis.update(obs(t, near, holding="bottle")).phase == "lower"
+
+
+def test_lowering_stops_where_the_object_stops_descending(scenario):
+    # contact: the tool stays 2 cm over the set-down height and no longer moves -> release there
+    mis = Mission(scenario)
+    _, place = in_transport(mis)
+    set_down = mis.update(obs(3.0, place, holding="bottle")).tool_target
+    assert mis.phase == "lower"
+    blocked = set_down.copy()
+    blocked[2, 3] += 0.02
+    t = 3.0
+    while mis.phase == "lower":
+        t += 0.05
+        mis.update(obs(t, blocked, holding="bottle"))
+        assert t < 3.0 + m.SETTLED_S + 0.5
+    assert mis.phase == "release" and "stopped descending" in mis.transitions[-1].reason
 
 
 def test_stand_points_prefer_open_floor(scenario):
@@ -155,3 +177,75 @@ def test_stand_points_prefer_open_floor(scenario):
     p = grasping.stand_point(scenario, place[:2], (2.8, 3.0))
     # the pillar beside the box is avoided: open floor around the stand point
     assert grasping.clearance(scenario, p, ignore_around=place[:2]) >= 0.9
+
+
+def test_an_approach_that_makes_no_progress_is_retried_from_another_stand_point(scenario):
+    mis = Mission(scenario)
+    far = np.eye(4)
+    plan = mis.update(obs(0.0, far))
+    first = plan.platform_target.copy()
+    t = 0.0
+    while mis.records[0].retries == 0:  # the platform never moves, the tool never comes
+        t += 0.5
+        plan = mis.update(obs(t, far))
+        assert t <= m.STALL_S + 1.0
+    assert plan.phase == "approach" and mis.records[0].attempts == 2
+    assert np.linalg.norm(plan.platform_target - first) >= grasping.AVOID_SEPARATION
+    assert "no progress" in mis.transitions[-1].reason
+    while not mis.finished:  # every retry stalls too: the task fails with a code, not at max_time
+        t += 0.5
+        mis.update(obs(t, far))
+    rec = mis.records[0]
+    assert rec.failure == m.APPROACH_STALLED and rec.attempts == m.MAX_RETRIES + 1
+    assert t <= (m.MAX_RETRIES + 1) * (m.STALL_S + 1.0)
+
+
+def test_a_place_that_is_never_reached_is_retried_then_fails_as_place_blocked(scenario):
+    mis = Mission(scenario)
+    _, place = in_transport(mis)
+    stands = [mis.plan().platform_target.copy()]
+    t, stuck = 2.2, np.eye(4)  # the object stays held far from its place
+    while not mis.finished:
+        t += 0.5
+        plan = mis.update(obs(t, stuck, holding="bottle"))
+        if plan.phase == "transport" and all(np.linalg.norm(plan.platform_target - s) > 1e-9 for s in stands):
+            stands.append(plan.platform_target.copy())
+        assert t < 200.0
+    rec = mis.records[0]
+    assert rec.failure == m.PLACE_BLOCKED and rec.place_attempts == m.MAX_RETRIES + 1 and len(stands) == 3
+    assert not mis.plan().gripper_close
+
+
+def test_an_object_no_free_stand_point_can_reach_fails_at_once():
+    from shared.scenario import load_scenario as load
+    from tests.conftest import ROOT
+
+    sc = load(ROOT / "tests" / "mission" / "scenarios" / "unreachable.toml")
+    mis = Mission(sc)
+    plan = mis.update(obs(0.0, np.eye(4), pose=tuple(sc.robot.start)))
+    assert plan.phase == "done" and mis.records[0].failure == m.UNREACHABLE and mis.records[0].attempts == 0
+    assert [tr.new for tr in mis.transitions] == ["done"] and "unreachable_stand_point" in mis.transitions[-1].reason
+
+
+def test_every_phase_change_has_a_reason(scenario):
+    mis = Mission(scenario)
+    in_transport(mis)
+    assert [tr.new for tr in mis.transitions] == ["approach", "servo", "reach", "close", "lift", "transport"]
+    assert all(tr.reason for tr in mis.transitions)
+
+
+def test_the_lift_draws_the_object_back_beyond_its_surface_edge():
+    # The 30 cm bottle 15 cm in on the 1.0 m shelf: lifted 6 cm and drawn back until it and the
+    # gripper around it are 2 cm beyond the shelf's edge, so the joint-space retract that follows cannot sweep it
+    # through the shelf (it did, 6 cm deep, before; docs/coordinator.md).
+    from tests.conftest import ROOT
+
+    sc = load_scenario(ROOT / "tests" / "mission" / "scenarios" / "tall-deep-shelf.toml")
+    bottle, shelf = sc.object("bottle"), sc.obstacles[0]
+    stand = grasping.stand_point(sc, bottle.position[:2], sc.robot.start[:2])
+    grasp = grasping.grasp_pose(bottle.position + [0.0, 0.0, 0.15], stand)
+    lift = grasping.lift_pose(grasp, sc, bottle.position, bottle.radius)
+    assert lift[2, 3] == pytest.approx(grasp[2, 3] + grasping.LIFT_HEIGHT)
+    base_after = bottle.position[:2] + (lift[:2, 3] - grasp[:2, 3])
+    assert shelf.footprint_distance(base_after) >= grasping.GRIPPER_RADIUS + grasping.LIFT_BACKOFF_MARGIN
+    assert np.linalg.norm(lift[:2, 3] - grasp[:2, 3]) <= grasping.LIFT_BACKOFF_MAX + 1e-9
