@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from services.platform_control.obstacles import despeckle, scan_points
+from services.platform_control.obstacles import scan_points
 from shared import robot
 from shared.planning import COMFORT_EXTRA, NoRoute, Route, grid_from_scenario, plan_route, segment_clearance
 from shared.planning.grid import MARGIN, map_clearance
@@ -130,8 +130,7 @@ class RouteFollower:
     def _observe(self, t: float, pose, scan: dict) -> None:
         """Put this scan's unmapped points into the occupancy layer; forget the old ones, and the
         ones this scan sees through (a beam that ends beyond a remembered point: it is gone)."""
-        # the same despeckled scan as the reactive layer: a lone outlier or mixed pixel is no obstacle
-        ranges = despeckle(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))
+        ranges = np.asarray(scan["ranges"], dtype=float)
         a0, da = float(scan["angle_min"]), float(scan["angle_increment"])
         hit = ranges < float(scan["range_max"]) - 1e-6
         px, py = scan_points(ranges, a0, da)
