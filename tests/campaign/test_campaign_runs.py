@@ -84,11 +84,11 @@ def test_the_report_lists_every_run_with_its_cause(local):
         assert (folder / f).stat().st_size > 1000
     v = verdicts(folder)
     assert v["paper"] == (True, None, 1, "done")
-    for name in SHORT:
-        assert v[name] == (False, "max_time: not picked", 0, "max_time")
+    for name in SHORT:  # the coordinator's own failure code for the unfinished task (#19) outranks the generic cause
+        assert v[name] == (False, "task failure: timeout", 0, "max_time")
     data = json.loads((folder / "campaign.json").read_text())
     assert data["profiles"]["paper-like"]["cases"] == 3
-    assert data["causes"]["max_time: not picked"]["count"] == 3
+    assert data["causes"]["task failure: timeout"]["count"] == 3
     assert mobman("campaign", "report", str(folder), "--min-success", "0.3").returncode == 1
 
 
