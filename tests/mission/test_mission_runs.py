@@ -120,9 +120,6 @@ def test_scenario_with_movers_crossing_the_path_succeeds(tmp_path):
     assert len(m["tasks"]) == 1
 
 
-@pytest.mark.xfail(strict=False, reason="with the route layer on (merged 2026-12-16) the unmapped pillar sends the "
-                   "platform round the south side, it gets stuck twice and the place fails (place_blocked, 105 s); "
-                   "without the route layer this run succeeded in 81 s. docs/platform_control.md, Route layer: known")
 def test_map_without_the_pillar_and_with_shifted_walls_still_succeeds(tmp_path):
     # realistic: the world's walls and obstacles are off the map by up to 2 cm and 0.3 degrees, and
     # here the map lacks the pillar beside the way to the box: the laser must see it, nobody plans with it
