@@ -185,7 +185,7 @@ class RunRecorder:
                     try:
                         nees.append(float(e @ np.linalg.solve(cov, e)))
                     except np.linalg.LinAlgError:
-                        pass
+                        pass  # a singular covariance gives no NEES for that tick; the mean is over the others
             if r.get("_tracking") is False:
                 not_tracking += 1
         collisions = [e for e in self.events if e.get("kind") == "collision"]

@@ -52,11 +52,31 @@ def despeckle(ranges: np.ndarray, range_max: float) -> np.ndarray:
     r = np.asarray(ranges, dtype=float)
     if r.size < 3:
         return r
-    tol = SPECKLE_GAP + 0.03 * r[1:-1]
+    tol = _speckle_tolerance(r)
     isolated = (np.abs(r[:-2] - r[1:-1]) > tol) & (np.abs(r[2:] - r[1:-1]) > tol) & (r[1:-1] < range_max - 1e-6)
     out = r.copy()
     out[1:-1][isolated] = range_max
     return out
+
+
+def without_spikes(ranges: np.ndarray, range_max: float) -> np.ndarray:
+    """ranges with single-beam spikes (a return nearer or farther than both neighbours by more than the
+    speckle gap: an outlier, dust) turned into no-returns. Unlike ``despeckle`` it keeps a return that
+    lies between its neighbours, so a wall seen at a grazing angle stays whole (the route layer's filter)."""
+    r = np.asarray(ranges, dtype=float)
+    if r.size < 3:
+        return r
+    tol = _speckle_tolerance(r)
+    lo, hi = np.minimum(r[:-2], r[2:]), np.maximum(r[:-2], r[2:])
+    spike = ((r[1:-1] < lo - tol) | (r[1:-1] > hi + tol)) & (r[1:-1] < range_max - 1e-6)
+    out = r.copy()
+    out[1:-1][spike] = range_max
+    return out
+
+
+def _speckle_tolerance(r: np.ndarray) -> np.ndarray:
+    """How far an inner return (r[1:-1]) may stand from a neighbour before it counts as isolated."""
+    return SPECKLE_GAP + 0.03 * r[1:-1]
 
 
 def scan_to_obstacles(ranges, angle_min: float, angle_increment: float, range_max: float, theta: float,

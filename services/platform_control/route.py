@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from services.platform_control.obstacles import SPECKLE_GAP, scan_points
+from services.platform_control.obstacles import scan_points, without_spikes
 from shared import robot
 from shared.planning import COMFORT_EXTRA, NoRoute, Route, grid_from_scenario, plan_route, segment_clearance
 from shared.planning.grid import MARGIN, map_clearance
@@ -54,21 +54,6 @@ from shared.scenario import Scenario
 log = logging.getLogger("mobman.platform_control.route")
 
 UNMAPPED = 0.15  # m: a laser point this far from the map is something the map does not hold
-
-
-def without_spikes(ranges: np.ndarray, range_max: float) -> np.ndarray:
-    """ranges with single-beam spikes (a return nearer or farther than both neighbours by more than the
-    speckle gap: an outlier, dust) turned into no-returns. Unlike the reactive layer's despeckle it keeps
-    a return that lies between its neighbours, so a wall seen at a grazing angle stays whole."""
-    r = np.asarray(ranges, dtype=float)
-    if r.size < 3:
-        return r
-    lo, hi = np.minimum(r[:-2], r[2:]), np.maximum(r[:-2], r[2:])
-    tol = SPECKLE_GAP + 0.03 * r[1:-1]
-    spike = ((r[1:-1] < lo - tol) | (r[1:-1] > hi + tol)) & (r[1:-1] < range_max - 1e-6)
-    out = r.copy()
-    out[1:-1][spike] = range_max
-    return out
 
 
 ARRIVED = 0.3  # m from the goal: no stuck detection in the final approach (the top level stops there)

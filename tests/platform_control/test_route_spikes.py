@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from services.platform_control.route import without_spikes
+from services.platform_control.obstacles import without_spikes
 
 RANGE_MAX = 8.0
 
