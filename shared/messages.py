@@ -98,6 +98,11 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         "v": F("float", lo=-1e5, hi=1e5),
         "area": F("float", lo=0.0, hi=1e8),
         "twist": F("array", (3,), lo=-SPEED, hi=SPEED),
+        # the latency-compensated servo (shared/visual_servo.py); absent from older publishers
+        "offset": F("array", (3,), lo=-BIG, hi=BIG, optional=True),
+        "gains": F("array", (3,), lo=0.0, hi=100.0, optional=True),
+        "max_speed": F("float", lo=0.0, hi=10.0, optional=True),
+        "frame_stamp": F("float", lo=-1e9, hi=1e12, optional=True),
     },
     keys.WEIGHTS: {
         "w_mobile": F("float", lo=-1.0, hi=1.0),

@@ -22,9 +22,10 @@ from services.arm_control.step import (
     initial_state,
     ramp_to_stop,
 )
-from shared import keys, robot
+from shared import keys, kinematics, robot
 from shared.ik import SOLVERS
 from shared.runtime import Input, Service, StepContext
+from shared.visual_servo import PoseHistory, compensated_offset, servo_law
 
 log = logging.getLogger("mobman.arm_control")
 
@@ -58,8 +59,32 @@ def held_point(scenario, gripper: dict | None) -> np.ndarray | None:
     return np.array([robot.marker_height(obj.height) - obj.radius, 0.0, 0.0, obj.radius])
 
 
-def arm_inputs(ctx: StepContext, scenario=None) -> ArmInputs:
-    """The validated bus messages of this step as plain arrays (None where nothing came)."""
+def servo_twist_now(marker: dict, history: PoseHistory, q: np.ndarray | None) -> np.ndarray | None:
+    """The visual-servo twist toward the goal the marker's frame saw, from the tool pose now.
+
+    Perception's ``twist`` assumes the tool is where it was when the frame was taken; by the time
+    it arrives the tool has moved (one tick in lockstep, up to seconds through a real camera on a
+    loaded machine), and applying it anyway overshoots. With the frame's stamp and offset, the goal
+    is fixed where the frame saw it (shared/visual_servo.py). None: the frame is older than the
+    pose history (it must not be used). A message without the offset (an older perception) gives
+    its twist unchanged.
+    """
+    offset, gains, stamp = marker.get("offset"), marker.get("gains"), marker.get("frame_stamp")
+    if offset is None or gains is None or stamp is None or q is None or marker.get("max_speed") is None:
+        return np.asarray(marker["twist"], dtype=float)
+    T_frame = history.at(float(stamp))
+    if T_frame is None:
+        return None
+    offset_now = compensated_offset(np.asarray(offset, dtype=float), T_frame, kinematics.tool_pose(q))
+    twist, _ = servo_law(offset_now, np.asarray(gains, dtype=float), float(marker["max_speed"]))
+    return twist
+
+
+def arm_inputs(ctx: StepContext, scenario=None, history: PoseHistory | None = None) -> ArmInputs:
+    """The validated bus messages of this step as plain arrays (None where nothing came).
+
+    ``history``: the tool poses of the joint readings so far, for the servo's latency
+    compensation; None takes perception's twist as it is."""
     joints = ctx.inputs.get(keys.JOINTS)
     pose = ctx.inputs.get(keys.POSE)
     plan = ctx.inputs.get(keys.PLAN)
@@ -67,6 +92,10 @@ def arm_inputs(ctx: StepContext, scenario=None) -> ArmInputs:
     marker = ctx.inputs.get(keys.MARKER)
     plan_fresh = plan is not None and ctx.fresh(keys.PLAN)
     marker_fresh = marker is not None and ctx.fresh(keys.MARKER)
+    q = None if joints is None else np.asarray(joints["q"], dtype=float)
+    twist = None
+    if marker_fresh:
+        twist = np.asarray(marker["twist"], dtype=float) if history is None else servo_twist_now(marker, history, q)
     return ArmInputs(
         dt=float(ctx.dt),
         q=None if joints is None else np.asarray(joints["q"], dtype=float),
@@ -80,8 +109,8 @@ def arm_inputs(ctx: StepContext, scenario=None) -> ArmInputs:
         w_acquisition=None if weights is None else float(weights["w_acquisition"]),
         w_retract=None if weights is None else float(weights["w_retract"]),
         weights_fresh=weights is not None and ctx.fresh(keys.WEIGHTS),
-        marker_visible=bool(marker_fresh and marker.get("visible")),
-        marker_twist=None if not marker_fresh else np.asarray(marker["twist"], dtype=float),
+        marker_visible=bool(marker_fresh and marker.get("visible") and twist is not None),
+        marker_twist=twist,
         held=None if scenario is None else held_point(scenario, ctx.inputs.get(keys.GRIPPER)),
     )
 
@@ -113,12 +142,29 @@ class ArmControl(Service):
         self.scenario = scenario
         self.config = ArmConfig(obstacles=world_obstacles(scenario), q_home=home, ik_solver=args.ik_solver)
         self.state: ArmState = initial_state()
+        self.tool_history = PoseHistory(span=3.0)  # where the tool was, for frames that arrive late
+        self.frames_too_old = 0
         self.last_reason = ""
         log.info("scenario %s: %d obstacle solids, home %s, IK solver %s", scenario.name, self.config.obstacles.count,
                  np.round(home, 3).tolist(), args.ik_solver)
 
+    def record_tool_pose(self, joints: dict | None) -> None:
+        if joints is None:
+            return
+        q = np.asarray(joints["q"], dtype=float)
+        if q.shape == (7,) and np.all(np.isfinite(q)):
+            self.tool_history.add(float(joints["stamp"]), kinematics.tool_pose(q))
+
     def step(self, ctx: StepContext) -> dict[str, dict]:
-        self.state, out = arm_step(self.state, arm_inputs(ctx, self.scenario), self.config, ctx.rng)
+        self.record_tool_pose(ctx.inputs.get(keys.JOINTS))
+        inputs = arm_inputs(ctx, self.scenario, self.tool_history)
+        marker = ctx.inputs.get(keys.MARKER)
+        if ctx.fresh(keys.MARKER) and marker is not None and marker.get("visible") and inputs.marker_twist is None:
+            self.frames_too_old += 1
+            if self.frames_too_old in (1, 10, 100) or self.frames_too_old % 1000 == 0:
+                log.warning("marker frame older than the %.1f s tool-pose history: not servoed (%d so far)",
+                            self.tool_history.span, self.frames_too_old)
+        self.state, out = arm_step(self.state, inputs, self.config, ctx.rng)
         if out.reason != self.last_reason:
             if out.reason:
                 log.warning("stopping the arm: %s", out.reason)
@@ -136,4 +182,4 @@ class ArmControl(Service):
 
     def health_extra(self) -> dict:
         return {"ik_failures": self.state.ik_failures, "nan_stops": self.state.nan_stops,
-                "stale_stops": self.state.stale_stops}
+                "stale_stops": self.state.stale_stops, "servo_frames_too_old": self.frames_too_old}

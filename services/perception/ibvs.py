@@ -16,8 +16,10 @@ The law (``servo_twist``) estimates the depth from the area, Z_hat = Z* sqrt(a* 
 
     vx = k_lat Z_hat (x - x*),   vy = k_lat Z_hat (y - y*),   vz = k_depth (Z_hat - Z*),
 
-which makes the image error decay at the rate k_lat and the depth error at the rate k_depth;
-the twist is then scaled down as a whole (direction kept) to at most ``max_speed``.
+i.e. the gains times the *offset* (Z_hat (x - x*), Z_hat (y - y*), Z_hat - Z*) to the goal, which makes the image error decay at the rate k_lat and the depth error at the rate k_depth;
+the twist is then scaled down as a whole (direction kept) to at most ``max_speed``
+(``shared.visual_servo.servo_law``). The offset is published with the frame's stamp so that the
+arm can servo toward the goal the frame saw, whatever the latency (shared/visual_servo.py).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 
 from shared.marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
 from shared.robot import PREGRASP_STANDOFF, camera_in_tool, camera_matrix
+from shared.visual_servo import servo_law
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,8 @@ class ServoOutput(NamedTuple):
     depth_error: float
     approach: bool
     saturated: bool
+    offset: np.ndarray  # (3,) tool frame [m]: the displacement to the pre-grasp pose this frame sees
+    gains: np.ndarray  # (3,) tool frame [1/s]: twist = gains * offset before the speed limit
 
 
 ZERO_TWIST = np.zeros(3)
@@ -115,27 +120,20 @@ def servo_twist(
     two lateral DOF only, with the depth taken as Z*. R_tool_camera (3, 3) maps the camera-frame
     velocity into the tool frame; default the mount of ``shared.robot.camera_in_tool()``.
     """
+    R = camera_in_tool()[:3, :3] if R_tool_camera is None else np.asarray(R_tool_camera, dtype=float)
+    # The camera's axes are parallel to the tool's (a signed permutation), so per-axis gains map too.
+    gains = np.abs(R) @ np.array([params.gain_lateral, params.gain_lateral, params.gain_depth])
     if not (area > 0.0 and math.isfinite(area) and math.isfinite(u) and math.isfinite(v)):
-        return ServoOutput(ZERO_TWIST.copy(), 0.0, 0.0, 0.0, 0.0, 0.0, False, False)
+        return ServoOutput(ZERO_TWIST.copy(), 0.0, 0.0, 0.0, 0.0, 0.0, False, False, ZERO_TWIST.copy(), gains)
     fx, fy = float(K[0, 0]), float(K[1, 1])
     error_u, error_v = u - desired.u, v - desired.v
     z_hat = desired.depth * math.sqrt(desired.area / area) if approach else desired.depth
     depth_error = z_hat - desired.depth
-    twist_camera = np.array(
-        [
-            params.gain_lateral * z_hat * error_u / fx,
-            params.gain_lateral * z_hat * error_v / fy,
-            params.gain_depth * depth_error if approach else 0.0,
-        ]
-    )
-    if not np.all(np.isfinite(twist_camera)) or not math.isfinite(float(np.linalg.norm(twist_camera))):
+    offset_camera = np.array([z_hat * error_u / fx, z_hat * error_v / fy, depth_error if approach else 0.0])
+    offset = R @ offset_camera if np.all(np.isfinite(offset_camera)) else offset_camera
+    if not np.all(np.isfinite(offset)) or not math.isfinite(float(np.linalg.norm(gains * offset))):
         # A degenerate area (e.g. 1e-320 px) overflowed the depth estimate: command nothing.
-        return ServoOutput(ZERO_TWIST.copy(), error_u, error_v, 0.0, 0.0, 0.0, False, False)
-    R = camera_in_tool()[:3, :3] if R_tool_camera is None else np.asarray(R_tool_camera, dtype=float)
-    twist = R @ twist_camera
-    speed = float(np.linalg.norm(twist))
-    saturated = speed > params.max_speed
-    if saturated:
-        twist *= params.max_speed / speed
+        return ServoOutput(ZERO_TWIST.copy(), error_u, error_v, 0.0, 0.0, 0.0, False, False, ZERO_TWIST.copy(), gains)
+    twist, saturated = servo_law(offset, gains, params.max_speed)
     return ServoOutput(twist, error_u, error_v, (area - desired.area) / desired.area, z_hat, depth_error,
-                       approach, saturated)
+                       approach, saturated, offset, gains)

@@ -93,8 +93,9 @@ class Perception(Service):
                 if self.counts["bad_image"] <= 5 or self.counts["bad_image"] % 100 == 0:
                     log.warning("frame dropped (%d so far): %s", self.counts["bad_image"], exc)
                 report = not_visible_report(self.desired.get(radius, camera_matrix()))
+        frame_stamp = camera.get("stamp") if camera is not None and ctx.fresh(keys.CAMERA) else None
         return {
-            keys.MARKER: marker_message(report, name),
+            keys.MARKER: marker_message(report, name, frame_stamp, self.config.servo.max_speed),
             keys.telemetry("perception", "servo"): telemetry_message(report),
         }
 

@@ -82,11 +82,17 @@ def not_visible_report(desired: DesiredFeatures) -> MarkerReport:
     return MarkerReport(NOT_VISIBLE, None, desired, False, 0.0)
 
 
-def marker_message(report: MarkerReport, object_name: str | None) -> dict:
-    """Payload of ``perception/marker``: the public fields plus what the coordinator may use."""
-    d = report.detection
-    twist = report.servo.twist if report.servo is not None else np.zeros(3)
-    return {
+def marker_message(report: MarkerReport, object_name: str | None, frame_stamp: float | None = None,
+                   max_speed: float | None = None) -> dict:
+    """Payload of ``perception/marker``: the public fields plus what the coordinator may use.
+
+    ``offset``, ``gains``, ``max_speed`` and ``frame_stamp`` (the camera frame's own stamp) let the
+    arm servo toward the goal this frame saw, compensating the pipeline's latency
+    (shared/visual_servo.py); ``twist`` is the same law applied with no latency.
+    """
+    d, s = report.detection, report.servo
+    twist = s.twist if s is not None else np.zeros(3)
+    msg = {
         "visible": bool(d.visible),
         "u": float(d.u),
         "v": float(d.v),
@@ -98,7 +104,15 @@ def marker_message(report: MarkerReport, object_name: str | None) -> dict:
         "desired_u": float(report.desired.u),
         "desired_v": float(report.desired.v),
         "desired_area": float(report.desired.area),
+        "offset": np.asarray(s.offset if s is not None else np.zeros(3), dtype=float),
     }
+    if s is not None:
+        msg["gains"] = np.asarray(s.gains, dtype=float)
+    if max_speed is not None:
+        msg["max_speed"] = float(max_speed)
+    if frame_stamp is not None:
+        msg["frame_stamp"] = float(frame_stamp)
+    return msg
 
 
 def telemetry_message(report: MarkerReport) -> dict:
