@@ -41,13 +41,18 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sequence-ticks", action="store_true",
                         help="stamp each image of a sequence with its index as the tick (lockstep tests with the emulator)")
     parser.add_argument("--loop", action="store_true", help="play a video file or finished sequence again at its end")
+    parser.add_argument("--capture-latency", type=float, default=0.0,
+                        help="s from the exposure to VideoCapture.read returning: frames are stamped that much "
+                        "earlier, so the visual servo's latency compensation covers it (env MOBMAN_CAPTURE_LATENCY)")
 
 
 class Device:
-    def __init__(self, settings: CameraSettings, calibration: Calibration, sequence_ticks: bool = False) -> None:
+    def __init__(self, settings: CameraSettings, calibration: Calibration, sequence_ticks: bool = False,
+                 capture_latency: float = 0.0) -> None:
         self.settings = settings
         self.calibration = calibration
         self.sequence_ticks = sequence_ticks
+        self.capture_latency = capture_latency
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -69,7 +74,10 @@ def device_settings(args) -> Device:
         raise SettingsError(str(exc)) from exc
     if args.sequence_ticks and settings.loop:
         raise SettingsError("--sequence-ticks and --loop: a looped sequence repeats its ticks")
-    return Device(settings, calibration, args.sequence_ticks)
+    latency = float(getattr(args, "capture_latency", 0.0))
+    if not 0.0 <= latency <= 5.0:
+        raise SettingsError(f"--capture-latency {latency}: expected 0 to 5 s")
+    return Device(settings, calibration, args.sequence_ticks, latency)
 
 
 class Camera(DeviceBridge):
@@ -91,7 +99,10 @@ class Camera(DeviceBridge):
         node = self.node
         t0 = time.monotonic()
         tick = self.device.frame_index if self.camera.sequence_ticks else None
-        stamp = tick * self.clock["dt"] if (tick is not None and "dt" in self.clock) else None
+        if tick is not None and "dt" in self.clock:
+            stamp = tick * self.clock["dt"]
+        else:  # the time the frame was taken, as far as the bridge knows it (the servo uses it)
+            stamp = time.time() - self.camera.capture_latency
         try:
             node.bus.publish(keys.CAMERA, msg, stamp=stamp, tick=tick)
         except MessageError as exc:

@@ -115,3 +115,17 @@ def test_frame_checks_and_source_kinds(tmp_path):
     assert newest_in_sequence(str(tmp_path / "f_%04d.png"), back=1).name == "f_0007.png"
     with pytest.raises(CameraError):
         newest_in_sequence(str(tmp_path / "g_%04d.png"))
+
+
+def test_capture_latency_is_checked():
+    import argparse
+
+    from services.camera.service import add_arguments, device_settings
+    from shared.exceptions import SettingsError
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert device_settings(parser.parse_args(["--capture-latency", "0.04"])).capture_latency == 0.04
+    for bad in ("-0.1", "9", "nan"):
+        with pytest.raises(SettingsError, match="capture-latency"):
+            device_settings(parser.parse_args(["--capture-latency", bad]))

@@ -59,6 +59,8 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
     alive, health = {}, {}
     bus.watch_liveliness("alive/*", lambda suffix, up: alive.__setitem__(suffix.split("/", 1)[1], up))
     bus.subscribe("health/camera", lambda _k, m: health.update(m))
+    arm_health: dict = {}
+    bus.subscribe("health/arm_control", lambda _k, m: arm_health.update(m))
     emulator = CameraEmulator(tmp_path / "frames", TickedTruthFollower(bus, str(scenario)))
     args = chain_args(scenario)
     args["sim"] = [*args["sim"], "--camera-every", "0", "--wait-for", "perception,arm_control,camera"]
@@ -79,7 +81,8 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
         assert first[1] > 0.04 and abs(first[2] - 0.10) < 0.01, f"did not start at the offset: {first}"
         assert result.converged, (
             f"not aligned after {result.ticks} ticks: lateral {result.final_lateral_m * 1e3:.1f} mm, "
-            f"depth {result.final_depth_m * 1e3:.1f} mm; camera health {health}")
+            f"depth {result.final_depth_m * 1e3:.1f} mm; camera health {health}; arm health {arm_health}; "
+            f"last markers {[(t, m.get('visible'), m.get('frame_stamp')) for t, m in sorted(driver.markers.items())[-5:]]}")
         assert result.final_lateral_m < LATERAL_TOL and abs(result.final_depth_m) < DEPTH_TOL
         print(f"converged at sim {result.sim_time_s:.2f} s after {result.ticks} ticks, {result.wall_time_s:.0f} s wall")
         with driver.lock:
