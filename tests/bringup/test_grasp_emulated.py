@@ -31,10 +31,9 @@ from tests.sick_lms.emulator_process import EmulatorProcess
 
 # Real time on a shared 2-core machine: the servo takes tens of seconds, start-up as long again.
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900),
-              pytest.mark.xfail(strict=False, reason="in real time the servo through the camera bridge oscillates "
-                                "(marker u swinging 6 -> 290 px at 0.1 m/s) and the coordinator retries from stand "
-                                "points the parked base cannot reach: the sequence completed in 1 of 2 runs at load 7 "
-                                "(docs/hardware.md, Not done)")]
+              pytest.mark.xfail(strict=False, reason="real time on a shared machine: with the latency-compensated servo "
+                                "the sequence completed in 5 of 5 runs at load 2-7 and failed once at load 13 (FRI "
+                                "frames missed, the tool sank instead of lifting) (docs/hardware.md, Not done)")]
 
 CAMERA_FPS = 15.0
 GRASP_PHASES = ["approach", "servo", "reach", "close", "lift", "transport"]

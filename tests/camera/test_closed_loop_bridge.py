@@ -28,8 +28,8 @@ from tests.perception.closed_loop import (
 
 # Every tick waits for a render, a file and two processes: minutes on a loaded 2-core machine.
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900),
-              pytest.mark.xfail(strict=False, reason="converged in 1 of 5 runs on the loaded machine; "
-                                "the servo through the bridge is slower than on the simulator's camera "
+              pytest.mark.xfail(strict=False, reason="with the latency-compensated servo it converged in 7 of 8 runs "
+                                "at load 5-13; in the failure the arm never moved (cause not found) "
                                 "(docs/hardware.md, Not done)")]
 
 
