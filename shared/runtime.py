@@ -379,12 +379,15 @@ class Input:
     lag: in lockstep, use the message stamped tick k - lag (so a loop can be
     closed without waiting on itself). required: in lockstep, the step waits for
     it. max_age: in realtime, seconds after which it is stale (default: three
-    control periods).
+    control periods). producer: see below.
     """
 
     lag: int = 0
     required: bool = True
     max_age: float | None = None
+    # An optional input's producer (a process name): in lockstep it is waited for like a required
+    # one while that process is alive, so a run does not depend on whether it came in time.
+    producer: str | None = None
 
 
 @dataclass
@@ -472,8 +475,9 @@ class ServiceRunner:
     # lockstep ------------------------------------------------------------------
     def _wanted(self, tick: int) -> dict[str, int]:
         """The required inputs of ``tick`` and the tick each must be stamped with."""
+        alive = self.inbox.alive
         return {key: tick - spec.lag for key, spec in self.service.inputs.items()
-                if spec.required and tick - spec.lag >= 0}
+                if (spec.required or (spec.producer is not None and spec.producer in alive)) and tick - spec.lag >= 0}
 
     def _lockstep_context(self, tick: int, stamp: float, dt: float) -> StepContext:
         inbox = self.inbox

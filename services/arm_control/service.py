@@ -22,7 +22,7 @@ from services.arm_control.step import (
     initial_state,
     ramp_to_stop,
 )
-from shared import keys, kinematics, robot
+from shared import keys, kinematics, processes, robot
 from shared.ik import SOLVERS
 from shared.runtime import Input, Service, StepContext
 from shared.visual_servo import PoseHistory, compensated_offset, servo_law
@@ -125,8 +125,10 @@ class ArmControl(Service):
         keys.POSE: Input(lag=1, max_age=COORD_MAX_AGE),
         keys.PLAN: Input(lag=1, max_age=COORD_MAX_AGE),
         keys.WEIGHTS: Input(lag=1, max_age=COORD_MAX_AGE),
-        keys.MARKER: Input(lag=1, required=False, max_age=COORD_MAX_AGE),
-        keys.GRIPPER: Input(lag=1, required=False),  # what is held: part of the tool (docs/arm.md §4)
+        # optional (the arm runs without perception), but waited for while perception runs: a marker
+        # that came late must not change a lockstep run (same seed, same timeline)
+        keys.MARKER: Input(lag=1, required=False, max_age=COORD_MAX_AGE, producer=processes.PERCEPTION),
+        keys.GRIPPER: Input(lag=1, required=False, producer=processes.SIM),  # what is held: part of the tool (docs/arm.md §4)
     }
 
     @classmethod

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 
-from shared import keys
+from shared import keys, processes
 from shared.exceptions import SettingsError
 from shared.robot import PREGRASP_STANDOFF, camera_matrix
 from shared.runtime import Input, Service, StepContext
@@ -39,7 +39,7 @@ class Perception(Service):
     needs_scenario = True  # the objects' radii
     inputs = {
         keys.CAMERA: Input(),
-        keys.PLAN: Input(lag=1, required=False),
+        keys.PLAN: Input(lag=1, required=False, producer=processes.COORDINATOR),  # waited for while it runs
     }
 
     @classmethod

@@ -68,6 +68,13 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
     # up to 10 s instead of 3 s, or on a loaded machine it gives the camera up and steps without frames.
     perception = args["services.perception"]
     perception[perception.index("--lockstep-timeout") + 1] = "10.0"
+    # The test answers a tick (plan, weights, pose) only once that tick's marker is in, so the arm
+    # waits on the camera hop too: with 3 s it gave up under load, and a runtime that timed out on
+    # an input stops waiting for it (docs/internals.md), so every later tick was a stale stop.
+    arm = args["services.arm_control"]
+    arm[arm.index("--lockstep-timeout") + 1] = "10.0"
+    sim = args["sim"]
+    sim[sim.index("--command-timeout") + 1] = "25.0"  # longer than the arm's own wait
     with emulator:
         procs = {"camera": launch("services.camera", "--time-mode", "lockstep", "--source", emulator.pattern,
                                   "--sequence-ticks")}
