@@ -154,6 +154,11 @@ class _Frame:
 
 def _clip_near(cam: np.ndarray) -> np.ndarray:
     """Sutherland-Hodgman clip of a polygon (N, 3) in the camera frame to z >= NEAR."""
+    z = cam[:, 2]
+    if z.min() >= NEAR:
+        return cam  # wholly in front: the loop below would keep every vertex
+    if z.max() < NEAR:
+        return np.zeros((0, 3))  # wholly behind: it would keep none
     out = []
     n = len(cam)
     for i in range(n):
@@ -179,44 +184,71 @@ def _draw_background(frame: _Frame, walls) -> None:
 
     The background carries no feature perception measures, so it is cast on a grid half the
     size (4x fewer rays) and scaled up; objects are then drawn at full resolution on top.
+    Every pixel gets an index into a small colour table (the two tiles, grout, ceiling, one
+    shade per wall) and one lookup paints the grid: no boolean gathers and scatters per surface.
+    The arithmetic per pixel is the reference's (tests/sim/reference_camera.py).
     """
     d = frame.world_rays(rays=frame.model.half_rays)
     eye = frame.eye.astype(np.float32)
-    dz = d[..., 2]
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
     below = dz < -1e-6
-    t_floor = np.full(dz.shape, np.inf, dtype=np.float32)
-    t_floor[below] = -eye[2] / dz[below]
-    colour = np.empty(dz.shape + (3,), dtype=np.float32)
-    colour[:] = CEILING_BGR
-    floor_xy = eye[:2] + t_floor[below][:, None] * d[below][:, :2]
-    tile = np.floor(floor_xy / FLOOR_TILE)
-    checker = ((tile[:, 0] + tile[:, 1]) % 2).astype(np.intp)
-    frac = (floor_xy / FLOOR_TILE - tile) * FLOOR_TILE
-    grout = np.any((frac < FLOOR_GROUT_WIDTH) | (frac > FLOOR_TILE - FLOOR_GROUT_WIDTH), axis=-1)
-    floor_colour = np.asarray(FLOOR_BGR, dtype=np.float32)[checker]
-    floor_colour[grout] = FLOOR_GROUT_BGR
-    colour[below] = floor_colour
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(below, -eye[2] / np.where(below, dz, np.float32(-1.0)), np.float32(np.inf))
+    t_on = np.where(below, t_floor, np.float32(0.0))  # finite everywhere, so no inf * 0 below
+    x_tiles = (eye[0] + t_on * dx) / FLOOR_TILE  # floor point in tile units
+    y_tiles = (eye[1] + t_on * dy) / FLOOR_TILE
+    tile_x, tile_y = np.floor(x_tiles), np.floor(y_tiles)
+    frac_x, frac_y = (x_tiles - tile_x) * FLOOR_TILE, (y_tiles - tile_y) * FLOOR_TILE
+    lo, hi = FLOOR_GROUT_WIDTH, FLOOR_TILE - FLOOR_GROUT_WIDTH
+    grout = (frac_x < lo) | (frac_x > hi) | (frac_y < lo) | (frac_y > hi)
+    checker = (tile_x + tile_y).astype(np.int32) & 1  # (tx + ty) mod 2, negative tiles too
+    # colour table: 0, 1 the tiles, 2 grout, 3 ceiling, 4 + i wall i
+    index = np.where(below, np.where(grout, 2, checker), 3)
+    table = [*FLOOR_BGR, FLOOR_GROUT_BGR, CEILING_BGR]
     depth = t_floor
     for wall in walls:
         a, b = np.asarray(wall.start, dtype=np.float32), np.asarray(wall.end, dtype=np.float32)
+        region = _half_region(frame, np.array([[a[0], a[1], 0.0], [b[0], b[1], 0.0],
+                                                [b[0], b[1], WALL_HEIGHT], [a[0], a[1], WALL_HEIGHT]]))
+        if region is None:
+            continue  # behind the camera or outside the image: no ray of the grid can hit it
+        rdx, rdy, rdz, rdepth = dx[region], dy[region], dz[region], depth[region]
         e = b - a
         w = a - eye[:2]
-        det = -d[..., 0] * e[1] + e[0] * d[..., 1]
+        det = -rdx * e[1] + e[0] * rdy
         ok = np.abs(det) > 1e-9
-        safe = np.where(ok, det, 1.0)
+        safe = np.where(ok, det, np.float32(1.0))
         t = (-w[0] * e[1] + e[0] * w[1]) / safe
-        s = (d[..., 0] * w[1] - d[..., 1] * w[0]) / safe
-        z = eye[2] + t * dz
-        hit = ok & (t > NEAR) & (s >= 0.0) & (s <= 1.0) & (z >= 0.0) & (z <= WALL_HEIGHT) & (t < depth)
+        s = (rdx * w[1] - rdy * w[0]) / safe
+        z = eye[2] + t * rdz
+        hit = ok & (t > NEAR) & (s >= 0.0) & (s <= 1.0) & (z >= 0.0) & (z <= WALL_HEIGHT) & (t < rdepth)
         normal = np.array([-e[1], e[0], 0.0]) / max(float(np.linalg.norm(e)), 1e-12)
         if normal[:2] @ (eye[:2] - a) < 0.0:
             normal = -normal
-        depth = np.where(hit, t, depth)
-        colour[hit] = _shade(WALL_BGR, normal)
+        depth[region] = np.where(hit, t, rdepth)
+        index[region] = np.where(hit, len(table), index[region])
+        table.append(_shade(WALL_BGR, normal))
+    colour = np.asarray(table, dtype=np.float32)[index]
     size = (frame.model.width, frame.model.height)
     frame.image[:] = cv2.resize(colour, size, interpolation=cv2.INTER_LINEAR)
     # Nearest for depth: interpolating across a wall/floor edge would invent surfaces.
     frame.depth[:] = cv2.resize(np.minimum(depth, 1e6).astype(np.float32), size, interpolation=cv2.INTER_NEAREST)
+
+
+def _half_region(frame: _Frame, pts_world: np.ndarray):
+    """Slices of the half-resolution grid that can see a world polygon (with a margin), or None.
+
+    Half-grid pixel (i, j) looks along the ray of full-resolution pixel (2j + 0.5, 2i + 0.5)."""
+    projected = frame.project_bbox(pts_world)
+    if projected is None:
+        return None
+    (rows, cols), _ = projected
+    h, w = frame.model.height // 2, frame.model.width // 2
+    r0, r1 = max((rows.start - 1) // 2 - 1, 0), min(rows.stop // 2 + 2, h)
+    c0, c1 = max((cols.start - 1) // 2 - 1, 0), min(cols.stop // 2 + 2, w)
+    if r0 >= r1 or c0 >= c1:
+        return None
+    return slice(r0, r1), slice(c0, c1)
 
 
 def _draw_box(frame: _Frame, obstacle) -> None:
@@ -275,20 +307,24 @@ def _draw_cylinder(frame: _Frame, axis_xy, radius: float, bands) -> None:
         t = np.where(hit, (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a), np.inf)
         z = frame.eye[2] + t * d[..., 2]
         hit_xy = frame.eye[:2] + t[..., None] * d[..., :2]
-        normal = np.concatenate([(hit_xy - axis_xy) / radius, np.zeros(t.shape + (1,))], axis=-1)
+        normal_xy = np.nan_to_num((hit_xy - axis_xy) / radius)
+    # _shade's factor, once for every band (the normal is horizontal: no z term)
+    lambert = np.clip(normal_xy[..., 0] * LIGHT_DIR[0] + normal_xy[..., 1] * LIGHT_DIR[1], 0.0, 1.0)
+    factor = (AMBIENT + (1.0 - AMBIENT) * lambert).astype(np.float32)[..., None]
     for z_low, z_high, colour in bands:
         if z_high > z_low:
-            frame.draw(region, hit & (z >= z_low) & (z < z_high), t, _shade(colour, np.nan_to_num(normal)))
+            frame.draw(region, hit & (z >= z_low) & (z < z_high), t, np.asarray(colour, dtype=np.float32) * factor)
+
+
+_CAP_ANGLES = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)  # the cap is a 48-gon
+_CAP_COS, _CAP_SIN = np.cos(_CAP_ANGLES), np.sin(_CAP_ANGLES)
 
 
 def _draw_cap(frame: _Frame, axis_xy, radius: float, z: float, colour) -> None:
     """The top disk of a vertical cylinder, when the camera is above it."""
     if frame.eye[2] <= z:
         return
-    angles = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
-    disk = np.column_stack(
-        [axis_xy[0] + radius * np.cos(angles), axis_xy[1] + radius * np.sin(angles), np.full(48, z)]
-    )
+    disk = np.column_stack([axis_xy[0] + radius * _CAP_COS, axis_xy[1] + radius * _CAP_SIN, np.full(_CAP_COS.size, z)])
     filled = frame.polygon_mask(disk)
     if filled is None:
         return

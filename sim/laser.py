@@ -34,47 +34,61 @@ def cast_scan(
         (N,) distance to the nearest hit along each beam, clipped to range_max.
         A beam starting inside a circle hits the circle's far side.
     """
-    origin = np.asarray(pose_xy, dtype=float).reshape(2)
     beam = float(heading) + np.asarray(angles, dtype=float).reshape(-1)
+    origin = np.asarray(pose_xy, dtype=float).reshape(1, 2)
+    return cast_beams(np.broadcast_to(origin, (beam.size, 2)), beam, segments, circles, range_max)
+
+
+def cast_beams(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray, circles: np.ndarray,
+               range_max: float) -> np.ndarray:
+    """Ranges (N,) of beams each from its own origin (N, 2) [m] along its world direction (N,) [rad].
+
+    One vectorised pass over every (beam, segment) and (beam, circle) pair: a scan swept while the
+    robot moves (beams cast from where the laser was when each was taken) costs one call.
+    """
+    origins = np.asarray(origins, dtype=float).reshape(-1, 2)
+    beam = np.asarray(directions, dtype=float).reshape(-1)
     dx, dy = np.cos(beam), np.sin(beam)  # (N,)
     best = np.full(beam.shape, float(range_max))
 
     seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
     if seg.shape[0]:
-        best = np.minimum(best, _segment_hits(origin, dx, dy, seg))
+        best = np.minimum(best, _segment_hits(origins, dx, dy, seg))
     circ = np.asarray(circles, dtype=float).reshape(-1, 3)
     if circ.shape[0]:
-        best = np.minimum(best, _circle_hits(origin, dx, dy, circ))
+        best = np.minimum(best, _circle_hits(origins, dx, dy, circ))
     return best
 
 
-def _segment_hits(origin: np.ndarray, dx: np.ndarray, dy: np.ndarray, seg: np.ndarray) -> np.ndarray:
+def _segment_hits(origins: np.ndarray, dx: np.ndarray, dy: np.ndarray, seg: np.ndarray) -> np.ndarray:
     """Nearest hit distance (N,) over all segments, inf where none.
 
     Solves origin + t d = a + s e with Cramer's rule for all (beam, segment) pairs.
     """
-    a = seg[:, 0, :] - origin  # (M, 2) segment start relative to the origin
+    ax = seg[None, :, 0, 0] - origins[:, None, 0]  # (N, M) segment start relative to each beam's origin
+    ay = seg[None, :, 0, 1] - origins[:, None, 1]
     e = seg[:, 1, :] - seg[:, 0, :]  # (M, 2)
     denom = dx[:, None] * e[None, :, 1] - dy[:, None] * e[None, :, 0]  # cross(d, e), (N, M)
-    cross_ae = a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]  # (M,)
-    cross_ad = a[None, :, 0] * dy[:, None] - a[None, :, 1] * dx[:, None]  # (N, M)
+    cross_ae = ax * e[None, :, 1] - ay * e[None, :, 0]  # (N, M)
+    cross_ad = ax * dy[:, None] - ay * dx[:, None]  # (N, M)
     parallel = np.abs(denom) < 1e-12
     safe = np.where(parallel, 1.0, denom)
-    t = cross_ae[None, :] / safe
+    t = cross_ae / safe
     s = cross_ad / safe
     valid = ~parallel & (t > _T_MIN) & (s >= 0.0) & (s <= 1.0)
     return np.where(valid, t, np.inf).min(axis=1)
 
 
-def _circle_hits(origin: np.ndarray, dx: np.ndarray, dy: np.ndarray, circ: np.ndarray) -> np.ndarray:
+def _circle_hits(origins: np.ndarray, dx: np.ndarray, dy: np.ndarray, circ: np.ndarray) -> np.ndarray:
     """Nearest hit distance (N,) over all circles, inf where none.
 
     |origin + t d - c|^2 = r^2 with |d| = 1: t = -b -/+ sqrt(b^2 - c0).
     """
-    oc = origin[None, :] - circ[:, :2]  # (K, 2)
-    b = dx[:, None] * oc[None, :, 0] + dy[:, None] * oc[None, :, 1]  # d . (o - c), (N, K)
-    c0 = (oc**2).sum(axis=1) - circ[:, 2] ** 2  # (K,)
-    disc = b * b - c0[None, :]
+    ocx = origins[:, None, 0] - circ[None, :, 0]  # (N, K)
+    ocy = origins[:, None, 1] - circ[None, :, 1]
+    b = dx[:, None] * ocx + dy[:, None] * ocy  # d . (o - c), (N, K)
+    c0 = (ocx**2 + ocy**2) - circ[None, :, 2] ** 2  # (N, K)
+    disc = b * b - c0
     root = np.sqrt(np.maximum(disc, 0.0))
     near = -b - root
     far = -b + root

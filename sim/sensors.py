@@ -15,7 +15,7 @@ import numpy as np
 from shared import robot
 from shared.sensor_config import SensorConfig
 from sim import errors
-from sim.laser import cast_scan
+from sim.laser import cast_beams, cast_scan
 from sim.world import World
 
 LASER_RANGE_STD = 0.01  # m, LMS291 statistical error (1 sigma, 8 m mode) before cm quantisation
@@ -50,20 +50,22 @@ def laser_pose(world: World, back: float = 0.0) -> tuple[np.ndarray, float]:
 def _exact_scan(world: World, config: LaserConfig, latency: float, sweep: float, dt: float) -> np.ndarray:
     """Exact ranges (N,) of a scan taken ``latency`` s before now, its beams spread over ``sweep`` s
     (the first beam the oldest): cast in chunks from where the laser was when each chunk was taken."""
-    circles = world.scenario.circles()
+    segments, circles = world.static_geometry()
     movers = world.movers()
     if len(movers):
         circles = np.vstack([circles, np.column_stack([movers, world.mover_radii()])])
-    segments, angles = world.scenario.segments(), config.angles()
+    angles = config.angles()
     if latency <= 0.0 and sweep <= 0.0:
         origin, heading = laser_pose(world)
         return cast_scan(origin, heading, angles, segments, circles, config.range_max)
-    out = np.empty(angles.shape)
+    # Each chunk's beams from the laser's pose when the chunk was taken; one cast for all of them.
+    origins, directions = np.empty((angles.size, 2)), np.empty(angles.size)
     for chunk in np.array_split(np.arange(angles.size), SWEEP_CHUNKS):
         age = latency + sweep * (1.0 - (chunk.mean() / max(angles.size - 1, 1)))
         origin, heading = laser_pose(world, min(age / dt, 1.0))
-        out[chunk] = cast_scan(origin, heading, angles[chunk], segments, circles, config.range_max)
-    return out
+        origins[chunk] = origin
+        directions[chunk] = float(heading) + angles[chunk]
+    return cast_beams(origins, directions, segments, circles, config.range_max)
 
 
 def scan_ranges(world: World, config: LaserConfig, rng: np.random.Generator | None,

@@ -125,6 +125,7 @@ class World:
     wheel_errors: platform_model.WheelErrors | None = None  # systematic odometry errors (sim/errors.py)
     gyro_drift: float = 0.0  # rad/s/√s random walk of the gyro bias, drawn from drift_rng
     drift_rng: np.random.Generator | None = None
+    _static: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # see static_geometry
 
     @classmethod
     def from_scenario(cls, sc: Scenario, rng: np.random.Generator | None = None) -> "World":
@@ -162,6 +163,13 @@ class World:
         frames = self.arm_frames_world()
         points, radii, index = collisions.sample_capsules(arm_model.link_points(frames), arm_model.capsule_radii())
         return frames, points, radii, index
+
+    def static_geometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scenario's segments (M, 2, 2) and circles (K, 3), built once: the walls and
+        obstacles never move, and every scan needs them."""
+        if self._static is None:
+            self._static = (self.scenario.segments(), self.scenario.circles())
+        return self._static
 
     def movers(self) -> np.ndarray:
         return mover_positions_along(self.scenario, self.mover_walked)
