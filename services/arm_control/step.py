@@ -275,17 +275,19 @@ def arm_step(state: ArmState, inputs: ArmInputs, config: ArmConfig, rng: np.rand
             reach2 = np.append(reach2, (config.link_activation + link_defs[-1].radius) ** 2)
         near = dist2 < reach2[:, None]
         n_tool, dist2_tool = n_base[0][near[0]], dist2[0][near[0]]
-        if inputs.held is not None and inputs.tool_target is not None:
+        # The solids under the tool target, once per tick (the held object and the links both ask).
+        under_target = None if inputs.tool_target is None else \
+            supports(np.asarray(inputs.tool_target, dtype=float)[:3, 3], config)
+        if inputs.held is not None and under_target is not None:
             # The surface under the tool target (the place, or the table the object is lifted
             # from) is where the held object is meant to go: it does not repel the held object.
-            near[-1] &= ~supports(np.asarray(inputs.tool_target, dtype=float)[:3, 3], config)
+            near[-1] &= ~under_target
         if near[1:].any():
             n_links = [n_base[i][near[i]] for i in range(1, len(points))]
-            if inputs.tool_target is not None:
+            if under_target is not None:
                 # The surface under the target: the wrist and forearm must come close to it at a
                 # side grasp or place; its band is narrowed to link_support_activation.
-                slack = np.where(supports(np.asarray(inputs.tool_target, dtype=float)[:3, 3], config),
-                                 config.link_activation - config.link_support_activation, 0.0)
+                slack = np.where(under_target, config.link_activation - config.link_support_activation, 0.0)
                 link_slack = [slack[near[i]] for i in range(1, len(points))]
         else:  # the common case: every link point is clear
             n_links = [np.zeros((0, 3))] * len(link_defs)
