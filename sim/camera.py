@@ -204,7 +204,7 @@ def _draw_background(frame: _Frame, walls) -> None:
     checker = (tile_x + tile_y).astype(np.int32) & 1  # (tx + ty) mod 2, negative tiles too
     # colour table: 0, 1 the tiles, 2 grout, 3 ceiling, 4 + i wall i
     index = np.where(below, np.where(grout, 2, checker), 3)
-    table = [*FLOOR_BGR, FLOOR_GROUT_BGR, CEILING_BGR]
+    table: list = [*FLOOR_BGR, FLOOR_GROUT_BGR, CEILING_BGR]
     depth = t_floor
     for wall in walls:
         a, b = np.asarray(wall.start, dtype=np.float32), np.asarray(wall.end, dtype=np.float32)

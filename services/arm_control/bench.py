@@ -17,10 +17,10 @@ import numpy as np
 
 from services.arm_control.config import ArmConfig
 from services.arm_control.obstacles import world_obstacles
-from services.arm_control.step import ArmInputs, arm_step, initial_state
+from services.arm_control.step import ArmInputs, arm_step, base_in_world, initial_state
 from shared import kinematics
 from shared.benchmark import Row, missing, row, stage_main, time_calls
-from shared.geometry import rot_y, transform
+from shared.geometry import invert, rot_y, transform
 from shared.ik import build_ik, solve_ik_box
 from shared.ik.solve_box import spd_solve
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
@@ -81,10 +81,21 @@ def run(quick: bool) -> list[Row]:
 
 
 def pink_row(quick: bool) -> Row:
-    """pink's IK step, the peer a Python user would pick: only when pin-pink is importable."""
-    if importlib.util.find_spec("pink") is None or importlib.util.find_spec("pinocchio") is None:
+    """pink's IK step (services/arm_control/pink_peer.py) over the same targets, in its own closed loop;
+    only when pin-pink (with Pinocchio and DAQP) is importable."""
+    if any(importlib.util.find_spec(m) is None for m in ("pink", "pinocchio", "daqp")):
         return missing("pink IK step (peer)", "not installed (pip install -e '.[bench]')")
-    return missing("pink IK step (peer)", "installed, but no KUKA LWR model for it in this repository yet")
+    from services.arm_control.pink_peer import PinkStep
+
+    peer = PinkStep()
+    q, dt, seconds = FORWARD_HOME.copy(), 0.05, []
+    for pose, target in closed_loop_targets(600 if quick else 3000):
+        T_base = invert(base_in_world(pose)) @ target
+        t0 = time.perf_counter()
+        qd = peer.step(q, T_base, dt)
+        seconds.append(time.perf_counter() - t0)
+        q = q + dt * qd
+    return row("pink IK step (peer)", seconds[20:], note="pin-pink + DAQP: frame task, configuration and velocity limits")
 
 
 if __name__ == "__main__":
