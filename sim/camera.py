@@ -137,6 +137,16 @@ class _Frame:
         np.copyto(zbuf, depth, where=win, casting="unsafe")
         np.copyto(self.image[region], colour, where=win[..., None], casting="unsafe")
 
+    def draw_sparse(self, region, mask: np.ndarray, depth: np.ndarray, colour: np.ndarray) -> None:
+        """``draw`` for a mask of few pixels (an outline): the same test, on those pixels only."""
+        rows, cols = np.nonzero(mask)
+        rows, cols = rows + region[0].start, cols + region[1].start
+        d = depth[rows - region[0].start, cols - region[1].start]
+        win = (d > NEAR) & (d < self.depth[rows, cols])
+        rows, cols = rows[win], cols[win]
+        self.depth[rows, cols] = d[win]
+        self.image[rows, cols] = colour
+
     def plane_depth(self, region, point_world, normal_world) -> np.ndarray:
         """Depth (camera z) along each ray of a region to a plane."""
         n_cam = self.R.T @ normal_world
@@ -277,7 +287,7 @@ def _draw_box(frame: _Frame, obstacle) -> None:
         edge = np.zeros(mask.shape, dtype=np.uint8)
         cv2.polylines(edge, [outline], True, 1, 1, lineType=cv2.LINE_8, shift=4)
         # Edges are drawn a hair in front of the face so the face's own depth does not hide them.
-        frame.draw(region, edge.astype(bool), depth - 1e-4, np.asarray(BOX_EDGE_BGR, dtype=np.float32))
+        frame.draw_sparse(region, edge.astype(bool), depth - 1e-4, np.asarray(BOX_EDGE_BGR, dtype=np.float32))
 
 
 def _draw_cylinder(frame: _Frame, axis_xy, radius: float, bands) -> None:
@@ -311,9 +321,18 @@ def _draw_cylinder(frame: _Frame, axis_xy, radius: float, bands) -> None:
     # _shade's factor, once for every band (the normal is horizontal: no z term)
     lambert = np.clip(normal_xy[..., 0] * LIGHT_DIR[0] + normal_xy[..., 1] * LIGHT_DIR[1], 0.0, 1.0)
     factor = (AMBIENT + (1.0 - AMBIENT) * lambert).astype(np.float32)[..., None]
-    for z_low, z_high, colour in bands:
+    # One draw for every band: each pixel takes the colour of the first band holding its height, as
+    # drawing the bands one after another would give (a later band never wins the depth test there).
+    drawn = np.zeros(hit.shape, dtype=bool)
+    band = np.zeros(hit.shape, dtype=np.intp)
+    table = np.asarray([colour for _, _, colour in bands], dtype=np.float32)
+    for i in reversed(range(len(bands))):
+        z_low, z_high, _ = bands[i]
         if z_high > z_low:
-            frame.draw(region, hit & (z >= z_low) & (z < z_high), t, np.asarray(colour, dtype=np.float32) * factor)
+            inside = (z >= z_low) & (z < z_high)
+            band[inside] = i
+            drawn |= inside
+    frame.draw(region, hit & drawn, t, table[band] * factor)
 
 
 _CAP_ANGLES = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)  # the cap is a 48-gon
