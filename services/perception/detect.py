@@ -124,15 +124,22 @@ def detect_marker(image: np.ndarray, params: DetectorParams = DetectorParams()) 
         ImageError: the image is not (H, W, 3) uint8.
     """
     mask = green_mask(image, params)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     height, width = mask.shape
+    # Label only the bounding box of the green pixels (often a small part of the frame): the
+    # components and their statistics are the same, offset by the box's corner.
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    if bw == 0 or bh == 0:
+        return Detection(False, 0.0, 0.0, 0.0, False, 0, 0)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask[by:by + bh, bx:bx + bw], connectivity=8)
+    stats[:, cv2.CC_STAT_LEFT] += bx  # stats in the frame; labels stay in the box
+    stats[:, cv2.CC_STAT_TOP] += by
     candidates = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] > 0]
     valid = []
     for i in candidates:
         x, y, w, h, area = (int(s) for s in stats[i])
         if not params.min_area <= area <= params.max_area:
             continue
-        component = (labels[y : y + h, x : x + w] == i).astype(np.uint8)
+        component = (labels[y - by : y - by + h, x - bx : x - bx + w] == i).astype(np.uint8)
         shape = shape_stats(component)
         if shape.solidity < params.min_solidity or shape.aspect > params.max_aspect:
             continue
@@ -141,7 +148,7 @@ def detect_marker(image: np.ndarray, params: DetectorParams = DetectorParams()) 
         return Detection(False, 0.0, 0.0, 0.0, False, len(candidates), len(candidates))
     _, best = max(valid)
     x, y, w, h, _ = (int(s) for s in stats[best])
-    moments = cv2.moments((labels[y : y + h, x : x + w] == best).astype(np.uint8), binaryImage=True)
+    moments = cv2.moments((labels[y - by : y - by + h, x - bx : x - bx + w] == best).astype(np.uint8), binaryImage=True)
     u = x + moments["m10"] / moments["m00"]
     v = y + moments["m01"] / moments["m00"]
     touches = x == 0 or y == 0 or x + w == width or y + h == height

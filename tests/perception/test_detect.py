@@ -179,3 +179,54 @@ def test_thresholds_are_configurable():
     strict = DetectorParams(min_area=100_000)
     assert not detect_marker(render(T), strict).visible
     assert detect_marker(np.zeros((CAMERA_HEIGHT, CAMERA_WIDTH, 3), np.uint8)).visible is False
+
+
+def reference_detect_marker(image, params=None):
+    """detect_marker as it was before issue 21: connected components over the whole frame."""
+    import cv2
+
+    from services.perception.detect import DetectorParams, Detection, green_mask, shape_stats
+
+    params = params or DetectorParams()
+    mask = green_mask(image, params)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    height, width = mask.shape
+    candidates = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] > 0]
+    valid = []
+    for i in candidates:
+        x, y, w, h, area = (int(s) for s in stats[i])
+        if not params.min_area <= area <= params.max_area:
+            continue
+        shape = shape_stats((labels[y:y + h, x:x + w] == i).astype(np.uint8))
+        if shape.solidity < params.min_solidity or shape.aspect > params.max_aspect:
+            continue
+        valid.append((area, i))
+    if not valid:
+        return Detection(False, 0.0, 0.0, 0.0, False, len(candidates), len(candidates))
+    _, best = max(valid)
+    x, y, w, h, _ = (int(s) for s in stats[best])
+    moments = cv2.moments((labels[y:y + h, x:x + w] == best).astype(np.uint8), binaryImage=True)
+    touches = x == 0 or y == 0 or x + w == width or y + h == height
+    return Detection(True, float(x + moments["m10"] / moments["m00"]), float(y + moments["m01"] / moments["m00"]),
+                     float(moments["m00"]), bool(touches), len(candidates), len(candidates) - len(valid))
+
+
+def test_labelling_the_green_box_only_gives_the_full_frame_result():
+    """The detector labels the bounding box of the green pixels; on rendered frames (near, far, cut by
+    the border, none) and on frames with distractor blobs it finds exactly what the full-frame labelling found."""
+    from services.perception.bench import frames
+
+    images = frames(40, seed=5)
+    rng = np.random.default_rng(2)
+    for image in images[:10]:  # distractors: green squares and bars elsewhere in the frame
+        extra = image.copy()
+        x, y = int(rng.integers(0, 290)), int(rng.integers(0, 210))
+        extra[y:y + int(rng.integers(3, 30)), x:x + int(rng.integers(3, 30))] = (40, 185, 45)
+        images.append(extra)
+    images.append(np.zeros((240, 320, 3), np.uint8))
+    seen = 0
+    for image in images:
+        got, ref = detect_marker(image), reference_detect_marker(image)
+        assert got == ref
+        seen += got.visible
+    assert seen >= 30  # most frames show the marker: the comparison is not of empty detections
