@@ -49,12 +49,15 @@ def run(quick: bool) -> list[Row]:
         camera(k)
 
     n = 150 if quick else 1000
+    # The parts first, the whole tick last: the first loop of a process also pays its warm-up.
+    off, cam, las = time_calls(physics, n), time_calls(camera, n), time_calls(scan, n)
+    on = time_calls(tick, n)
     return [
-        row("sim tick, every sensor on", time_calls(tick, n), floor="sim tick, sensors off",
+        row("sim tick, every sensor on", on, floor="sim tick, sensors off",
             note="World.step + odom, joints, gripper, truth, 181-beam scan, camera, msgpack"),
-        row("sim tick, sensors off", time_calls(physics, n), note="World.step + odom, joints, gripper, truth"),
-        row("  camera frame (render + encode)", time_calls(camera, n), floor="sim tick, sensors off"),
-        row("  laser scan (cast + errors + encode)", time_calls(scan, n), floor="sim tick, sensors off"),
+        row("sim tick, sensors off", off, note="World.step + odom, joints, gripper, truth"),
+        row("  camera frame (render + encode)", cam, floor="sim tick, sensors off"),
+        row("  laser scan (cast + errors + encode)", las, floor="sim tick, sensors off"),
     ]
 
 
