@@ -35,7 +35,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 2000  # a killed session's tokens vanish within this (zenoh's default is 10 s)
 MODES = ("peer", "client", "router")
 # Keys whose publishers block rather than drop under congestion (see Bus.blocking).
-BLOCKING_PREFIXES = ("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/", "telemetry/")
+BLOCKING_PREFIXES = ("cmd/", "clock", "sensor/", "state/", "coord/", "perception/", "truth/", "telemetry/", "srv/")
 
 
 def _split(value: str | None) -> list[str]:
@@ -278,3 +278,42 @@ class Bus:
         if self._transport is None:
             raise RuntimeError("bus is not open")
         return self._transport.watch_tokens(self.key(suffix_expr), lambda key, alive: on_change(self.suffix(key), alive))
+
+    # -- queries --------------------------------------------------------------
+    def declare_queryable(self, suffix: str, handler: Callable[[dict, str], dict]):
+        """Answer queries on ``mobman/<robot>/<suffix>``: ``handler(request, who) -> reply`` (msgpack maps;
+        an empty query payload is ``{}``, ``who`` the querier's name). The handler runs on a transport
+        thread and must be short; a request that does not decode, or a handler that raises, answers
+        ``{"ok": false, "error": ...}``."""
+
+        def on_query(payload: bytes, who: bytes) -> bytes:
+            try:
+                request = codec.decode(payload) if payload else {}
+                if not isinstance(request, dict):
+                    raise DecodeError(f"request is a {type(request).__name__}, expected a map")
+            except DecodeError as exc:
+                self.drops.drop("bad_request", str(exc), suffix)
+                return codec.encode({"ok": False, "error": f"undecodable request: {exc}"})
+            try:
+                reply = handler(request, who.decode(errors="replace"))
+            except Exception as exc:  # a bug in a handler must not kill the transport's thread
+                log.exception("queryable handler failed for %s", suffix)
+                reply = {"ok": False, "error": f"internal error: {exc}"}
+            return codec.encode(reply)
+
+        if self._transport is None:
+            raise RuntimeError("bus is not open")
+        return self._transport.declare_queryable(self.key(suffix), on_query)
+
+    def query(self, suffix: str, request: dict | None = None, timeout: float = 5.0) -> list[dict]:
+        """Ask the queryables of ``mobman/<robot>/<suffix>`` (a key expression); their decoded replies."""
+        if self._transport is None:
+            raise RuntimeError("bus is not open")
+        payload = codec.encode(request) if request else b""
+        out = []
+        for raw in self._transport.query(self.key(suffix), payload, timeout, self._attachment):
+            try:
+                out.append(codec.decode(raw))
+            except DecodeError as exc:
+                self.drops.drop("bad_reply", str(exc), suffix)
+        return out

@@ -52,6 +52,25 @@ def telemetry(service: str, topic: str) -> str:
     return f"telemetry/{service}/{topic}"
 
 
+# --- a service's run-time interface (shared/service_interface.py) ------------------------
+SRV_PARAM_EVENTS_ALL = "srv/*/params/events"
+
+
+def srv_state(service: str) -> str:
+    """Queryable: the service's current state (platform's phi, v, weights; filter pose; phase; ...)."""
+    return f"srv/{service}/state"
+
+
+def srv_params(service: str) -> str:
+    """Queryable: list, get and set the service's run-time parameters (docs/parameters.md)."""
+    return f"srv/{service}/params"
+
+
+def srv_param_events(service: str) -> str:
+    """Publication: every accepted parameter change (who, old -> new, the tick)."""
+    return f"srv/{service}/params/events"
+
+
 # The one rightful publisher of every schema key (the simulator's keys come from
 # the hardware bridges on the real robot).
 PUBLISHER: dict[str, str] = {

@@ -150,7 +150,7 @@ SCHEMAS: dict[str, dict[str, Field]] = {
 }
 
 # Free-form keys: any map of finite numbers, strings, bools, lists and maps.
-FREE_FORM_PREFIXES = ("health/", "telemetry/", "alive/")
+FREE_FORM_PREFIXES = ("health/", "telemetry/", "alive/", "srv/")
 
 
 def _check_number(name: str, value, spec: Field) -> float | int:

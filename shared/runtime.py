@@ -37,7 +37,9 @@ import numpy as np
 from shared import keys
 from shared.bus import Bus, BusSettings, add_bus_arguments, bus_settings_from_args
 from shared.exceptions import MessageError, MobmanError, SettingsError
+from shared.params import Param, ParamSet, Rule
 from shared.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario, robot_map
+from shared.service_interface import ServiceInterface
 
 TIME_MODES = ("lockstep", "realtime")
 # Lockstep: an input (or command) that missed a whole timeout is waited for only this
@@ -318,6 +320,27 @@ class Process:
     def health_extra(self) -> dict:
         return {}
 
+    # the run-time interface (shared/service_interface.py): srv/<name>/state and srv/<name>/params
+    def param_declarations(self) -> tuple[Param, ...]:
+        """The process's run-time parameters (paths from ``self``); none by default."""
+        return ()
+
+    def param_rules(self) -> tuple[Rule, ...]:
+        """Cross-parameter checks beyond those of the configuration objects' own ``__post_init__``."""
+        return ()
+
+    def state_message(self) -> dict:
+        """What ``srv/<name>/state`` answers: read only immutable snapshots (it runs on a Zenoh thread)."""
+        return {}
+
+    def service_interface(self) -> ServiceInterface:
+        """The queryables, built once from the declarations (their values now are the defaults)."""
+        if getattr(self, "_interface", None) is None:
+            decls = self.param_declarations()
+            params = ParamSet(self, decls, self.param_rules()) if decls else None
+            self._interface = ServiceInterface(self.name, params, self.state_message)
+        return self._interface
+
 
 # --- inbox ------------------------------------------------------------------------------
 class TickInbox:
@@ -444,6 +467,7 @@ class ServiceRunner:
         self._last_clock_at = 0.0
         self._last_tick_done: int | None = None
         self._step_errors = 0
+        self.interface = service.service_interface()
 
     # callbacks: store and notify, nothing else
     def _on_clock(self, _key: str, msg: dict) -> None:
@@ -468,6 +492,7 @@ class ServiceRunner:
             bus.subscribe(key, self.inbox.on_message)
         bus.subscribe(keys.CLOCK, self._on_clock)
         bus.watch_liveliness(keys.ALIVE_ALL, self.inbox.on_alive)
+        self.interface.declare(bus)
 
     # lockstep ------------------------------------------------------------------
     def _wanted(self, tick: int) -> dict[str, int]:
@@ -540,6 +565,8 @@ class ServiceRunner:
 
     # the loop ------------------------------------------------------------------
     def _run_step(self, ctx: StepContext) -> None:
+        # the tick boundary: parameter changes due now apply before the step, never during it
+        self.interface.apply_due(ctx.tick, ctx.stamp)
         t0 = time.perf_counter()
         try:
             outputs = self.service.step(ctx)

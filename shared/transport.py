@@ -19,6 +19,8 @@ import zenoh
 
 PayloadCallback = Callable[[str, bytes], None]
 TokenCallback = Callable[[str, bool], None]
+# A queryable's handler: the query's payload (b"" for none) and the querier's attachment -> the reply's payload.
+QueryHandler = Callable[[bytes, bytes], bytes]
 
 
 class Transport(Protocol):
@@ -35,6 +37,10 @@ class Transport(Protocol):
     def declare_token(self, key: str) -> object: ...
 
     def watch_tokens(self, key_expr: str, callback: TokenCallback) -> object: ...
+
+    def declare_queryable(self, key: str, handler: QueryHandler) -> object: ...
+
+    def query(self, key_expr: str, payload: bytes, timeout: float, attachment: bytes) -> list[bytes]: ...
 
 
 def key_matches(key_expr: str, key: str) -> bool:
@@ -122,6 +128,23 @@ class ZenohTransport:
         self._entities.append(sub)
         return sub
 
+    def declare_queryable(self, key: str, handler: QueryHandler):
+        def on_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            who = query.attachment.to_bytes() if query.attachment is not None else b""
+            query.reply(query.key_expr, handler(payload, who))
+
+        queryable = self.session.declare_queryable(key, on_query)
+        self._entities.append(queryable)
+        return queryable
+
+    def query(self, key_expr: str, payload: bytes, timeout: float, attachment: bytes) -> list[bytes]:
+        out = []
+        for reply in self.session.get(key_expr, payload=payload, timeout=timeout, attachment=attachment):
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+        return out
+
 
 # --- in memory ------------------------------------------------------------------------------
 class MemoryHub:
@@ -136,6 +159,23 @@ class MemoryHub:
         self._subscribers: list[tuple[str, PayloadCallback]] = []
         self._token_watchers: list[tuple[str, TokenCallback]] = []
         self._tokens: dict[str, int] = {}
+        self._queryables: list[tuple[str, QueryHandler]] = []
+
+    def add_queryable(self, key: str, handler: QueryHandler):
+        entry = (key, handler)
+        with self._lock:
+            self._queryables.append(entry)
+        return entry
+
+    def remove_queryable(self, entry) -> None:
+        with self._lock:
+            if entry in self._queryables:
+                self._queryables.remove(entry)
+
+    def query(self, key_expr: str, payload: bytes, attachment: bytes) -> list[bytes]:
+        with self._lock:
+            targets = [h for key, h in self._queryables if key_matches(key_expr, key)]
+        return [h(payload, attachment) for h in targets]
 
     def transport(self) -> "MemoryTransport":
         return MemoryTransport(self)
@@ -192,6 +232,7 @@ class MemoryTransport:
         self._subs: list = []
         self._watchers: list = []
         self._tokens: list[str] = []
+        self._queryables: list = []
         self._open = False
 
     def open(self) -> None:
@@ -207,6 +248,9 @@ class MemoryTransport:
             self.hub.remove_token_watcher(entry)
         for key in self._tokens:
             self.hub.set_token(key, False)
+        for entry in self._queryables:
+            self.hub.remove_queryable(entry)
+        self._queryables.clear()
         self._subs.clear()
         self._watchers.clear()
         self._tokens.clear()
@@ -236,3 +280,13 @@ class MemoryTransport:
         entry = self.hub.add_token_watcher(key_expr, callback)
         self._watchers.append(entry)
         return entry
+
+    def declare_queryable(self, key: str, handler: QueryHandler):
+        self._check_open()
+        entry = self.hub.add_queryable(key, handler)
+        self._queryables.append(entry)
+        return entry
+
+    def query(self, key_expr: str, payload: bytes, timeout: float, attachment: bytes) -> list[bytes]:
+        self._check_open()
+        return self.hub.query(key_expr, payload, attachment)

@@ -12,6 +12,7 @@ import logging
 
 import numpy as np
 
+from services.arm_control import params as run_params
 from services.arm_control.config import ArmConfig
 from services.arm_control.exceptions import ArmConfigError
 from services.arm_control.obstacles import world_obstacles
@@ -114,11 +115,19 @@ class ArmControl(Service):
         self.config = ArmConfig(obstacles=world_obstacles(scenario), q_home=home, ik_solver=args.ik_solver)
         self.state: ArmState = initial_state()
         self.last_reason = ""
+        self.last_q: list[float] | None = None
+        self.last_target: list[float] | None = None
+        self.last_mode = ""
+        self.last_telemetry: dict = {}
         log.info("scenario %s: %d obstacle solids, home %s, IK solver %s", scenario.name, self.config.obstacles.count,
                  np.round(home, 3).tolist(), args.ik_solver)
 
     def step(self, ctx: StepContext) -> dict[str, dict]:
-        self.state, out = arm_step(self.state, arm_inputs(ctx, self.scenario), self.config, ctx.rng)
+        inputs = arm_inputs(ctx, self.scenario)
+        self.state, out = arm_step(self.state, inputs, self.config, ctx.rng)
+        self.last_q = None if inputs.q is None else inputs.q.tolist()
+        self.last_target = None if inputs.tool_target is None else inputs.tool_target.tolist()
+        self.last_mode, self.last_telemetry = out.mode, out.telemetry
         if out.reason != self.last_reason:
             if out.reason:
                 log.warning("stopping the arm: %s", out.reason)
@@ -133,6 +142,16 @@ class ArmControl(Service):
         self.state = ArmState(qd_cmd=qd, w_tool=self.state.w_tool, ik_failures=self.state.ik_failures,
                               nan_stops=self.state.nan_stops, stale_stops=self.state.stale_stops)
         return {keys.CMD_ARM: {"qd": qd}}
+
+    def param_declarations(self):
+        return run_params.PARAMS
+
+    def state_message(self) -> dict:
+        """Joint angles, the tool target, the mode (which behaviours act) and their weights."""
+        st = self.state
+        return {"q": self.last_q, "tool_target": self.last_target, "mode": self.last_mode, "reason": self.last_reason,
+                "w_tar": float(st.w_tool[0]), "w_obs": float(st.w_tool[1]), "qd_cmd": np.asarray(st.qd_cmd).tolist(),
+                "last_tick": dict(self.last_telemetry)}
 
     def health_extra(self) -> dict:
         return {"ik_failures": self.state.ik_failures, "nan_stops": self.state.nan_stops,

@@ -15,6 +15,9 @@ import logging
 
 import numpy as np
 
+from collections import deque
+
+from services.coordinator import params as run_params
 from services.coordinator.mission import Mission, Observation
 from shared import keys, processes, robot
 from shared.dynamics.competitive import integrate_competition
@@ -82,6 +85,10 @@ class Coordinator(Service):
         self.untracked_waits = 0  # times the mission waited for localization to trust its pose again
         self.untracked_ticks = 0
         self.last_plan = None
+        self.last_weights: dict = {}
+        # every phase change (bounded): srv/coordinator/state carries them, so a watcher misses none
+        self.phase_changes: deque[dict] = deque(maxlen=500)
+        self.phase_seq = 0
 
     # -- supervisor ------------------------------------------------------------
     def _stop_reason(self, ctx: StepContext) -> str | None:
@@ -180,8 +187,9 @@ class Coordinator(Service):
         self.w = np.abs(integrate_competition(
             self.w, alpha, gamma, comp.tau, ctx.dt, max_substep=comp.max_substep, noise_std=comp.noise_std, rng=ctx.rng, w_floor=comp.w_floor
         ))
+        self.last_weights = self._weights_message(alpha, gamma, d_tar)
         return {
-            keys.WEIGHTS: self._weights_message(alpha, gamma, d_tar),
+            keys.WEIGHTS: self.last_weights,
             keys.PLAN: self._plan_message(plan, False, None),
             keys.CMD_GRIPPER: {"close": bool(plan.gripper_close)},
             keys.telemetry(processes.COORDINATOR, "mission"): {
@@ -198,11 +206,25 @@ class Coordinator(Service):
         for tr in self.mission.transitions:
             name = self.scenario.tasks[tr.task].pick if tr.task < len(self.scenario.tasks) else "-"
             log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
+            self.phase_seq += 1
+            self.phase_changes.append({"seq": self.phase_seq, "t": float(tr.t), "task": int(tr.task), "pick": name,
+                                       "old": tr.old, "new": tr.new, "reason": tr.reason})
         self.mission.transitions.clear()
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         plan = self.last_plan or self.mission.plan()
         return {keys.PLAN: self._plan_message(plan, True, "coordinator step failed")}
+
+    def param_declarations(self):
+        return run_params.PARAMS
+
+    def state_message(self) -> dict:
+        """Phase and task, the upper level's weights, the supervisor's stop, every phase change so far."""
+        plan = self.last_plan
+        return {"phase": self.mission.phase, "task": self.mission.task,
+                "task_name": None if plan is None or plan.task is None else self.scenario.tasks[plan.task].pick,
+                "stop_reason": self.stop_reason, "weights": dict(self.last_weights),
+                "phase_changes": list(self.phase_changes)}
 
     def health_extra(self) -> dict:
         return {"phase": self.mission.phase, "task": self.mission.task, "stopped_ticks": self.stopped_ticks, "stop_reason": self.stop_reason,

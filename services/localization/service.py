@@ -17,6 +17,7 @@ import numpy as np
 from shared import keys, processes
 from shared.runtime import Input, Service, StepContext
 
+from . import params as run_params
 from .exceptions import LocalizationError, LocalizationSettingsError, ScanError
 from .lines import map_lines_from_segments
 from .relocalize import distance_field
@@ -198,6 +199,16 @@ class Localization(Service):
         odometry = {"x": float(dr[0]), "y": float(dr[1]), "theta": float(dr[2])}
         return {keys.POSE: pose, keys.telemetry("localization", "lines"): {"lines": lines},
                 keys.telemetry("localization", "filter"): filt, keys.telemetry("localization", "odometry"): odometry}
+
+    def param_declarations(self):
+        return run_params.PARAMS
+
+    def state_message(self) -> dict:
+        """The filter's pose and covariance, its mode and whether it tracks."""
+        st = self.state
+        return {"x": float(st.mean[0]), "y": float(st.mean[1]), "theta": float(st.mean[2]),
+                "cov": np.asarray(reported_cov(st.cov, self.params)).reshape(-1).tolist(), "mode": st.mode,
+                "tracking": bool(st.tracking), "scans_without_match": int(st.scans_without_match)}
 
     def health_extra(self) -> dict:
         rep = self.last_report

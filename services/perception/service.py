@@ -15,6 +15,7 @@ from shared.exceptions import SettingsError
 from shared.robot import PREGRASP_STANDOFF, camera_matrix
 from shared.runtime import Input, Service, StepContext
 
+from . import params as run_params
 from .exceptions import PerceptionError
 from .ibvs import ServoParams
 from .step import (
@@ -61,6 +62,7 @@ class Perception(Service):
         self.config = PerceptionConfig(servo=ServoParams(args.gain_lateral, args.gain_depth, args.max_speed))
         self.desired = DesiredCache(args.standoff)
         self.counts: dict[str, int] = {}
+        self.last_marker: dict = {}
 
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
@@ -93,8 +95,9 @@ class Perception(Service):
                 if self.counts["bad_image"] <= 5 or self.counts["bad_image"] % 100 == 0:
                     log.warning("frame dropped (%d so far): %s", self.counts["bad_image"], exc)
                 report = not_visible_report(self.desired.get(radius, camera_matrix()))
+        self.last_marker = marker_message(report, name)
         return {
-            keys.MARKER: marker_message(report, name),
+            keys.MARKER: self.last_marker,
             keys.telemetry("perception", "servo"): telemetry_message(report),
         }
 
@@ -103,6 +106,14 @@ class Perception(Service):
         obj = self.target_object(None)
         report = not_visible_report(self.desired.get(obj.radius if obj else DEFAULT_RADIUS, camera_matrix()))
         return {keys.MARKER: marker_message(report, obj.name if obj else None)}
+
+    def param_declarations(self):
+        return run_params.PARAMS
+
+    def state_message(self) -> dict:
+        """The last marker report (visible, aligned, the servo twist) and the frame counts."""
+        return {"marker": {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in self.last_marker.items()},
+                "frames": dict(self.counts)}
 
     def health_extra(self) -> dict:
         return {"frames": dict(self.counts)}

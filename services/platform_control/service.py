@@ -18,6 +18,7 @@ from services.platform_control.step import (
     control_step,
     initial_state,
 )
+from services.platform_control import params as run_params
 from shared import keys, processes
 from shared.exceptions import SettingsError
 from shared.runtime import Input, Service, StepContext
@@ -62,6 +63,7 @@ class PlatformControl(Service):
             self.router = RouteFollower(settings.scenario)
         self.last_mode = ""
         self.untracked_stops = 0  # times the platform stopped because the pose was not trusted
+        self.last_telemetry: dict = {}
 
     def _tick_inputs(self, ctx: StepContext) -> TickInputs:
         return TickInputs(ctx.inputs[keys.POSE], ctx.inputs[keys.SCAN], ctx.inputs[keys.PLAN],
@@ -77,6 +79,7 @@ class PlatformControl(Service):
             if result.mode == "untracked":
                 self.untracked_stops += 1
         self.last_mode = result.mode
+        self.last_telemetry = result.telemetry
         self.modes[result.mode] = self.modes.get(result.mode, 0) + 1
         # plan/route first: it is on its way before the wheels let the simulator step
         out = {keys.ROUTE: self.router.message()} if self.router is not None else {}
@@ -89,6 +92,22 @@ class PlatformControl(Service):
         result = control_step(self.state, inputs, ctx.dt, self.control)
         self.state = result.state
         return {keys.CMD_WHEELS: result.wheels}
+
+    def param_declarations(self):
+        return run_params.PARAMS
+
+    def param_rules(self):
+        return run_params.rules()
+
+    def state_message(self) -> dict:
+        """φ, v, the weights and competition terms of the last tick (its telemetry), the route's status."""
+        state, telemetry = self.state, self.last_telemetry
+        out = {"v": float(state.dyn.v), "w_tar": float(state.dyn.w[0]), "w_obs": float(state.dyn.w[1]),
+               "v_cmd": float(state.v_out), "yaw_cmd": float(state.yaw_out), "mode": self.last_mode,
+               "last_tick": dict(telemetry)}
+        if self.router is not None:
+            out["route_status"] = self.router.status
+        return out
 
     def health_extra(self) -> dict:
         extra = {"modes": dict(self.modes), "v_cmd": self.state.v_out, "yaw_cmd": self.state.yaw_out,
