@@ -62,8 +62,10 @@ class RunRecorder:
     # the route layer's routes (plan/route), each distinct one once, in order; its last message
     routes: list[np.ndarray] = field(default_factory=list)
     last_route: dict | None = None
+    # every applied run-time parameter change (srv/<service>/params/events)
+    param_changes: list[dict] = field(default_factory=list)
 
-    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE, keys.CMD_ARM, keys.health("sim"))
+    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE, keys.CMD_ARM, keys.health("sim"), keys.SRV_PARAM_EVENTS_ALL)
 
     def on_message(self, key: str, msg: dict) -> None:
         """Bus callback: store only (it runs on a zenoh thread)."""
@@ -78,6 +80,10 @@ class RunRecorder:
                 return
             if key == keys.health("sim"):
                 self.sim_health = msg
+                return
+            if key.startswith("srv/"):
+                self.param_changes.append({k: msg.get(k) for k in ("service", "who", "tick", "requested_tick", "changes",
+                                                                   "refused") if k in msg})
                 return
             if key == keys.CMD_ARM:
                 qd = np.asarray(msg.get("qd", np.zeros(7)), dtype=float)
@@ -232,6 +238,7 @@ class RunRecorder:
                 "max_abs_qd_radps": round(float(np.max(np.abs(truth.get("qd", np.zeros(7))))), 4) if truth else None,
             },
             "route": self._route_metrics(),
+            "param_changes": sorted(self.param_changes, key=lambda e: (e.get("tick") or 0, e.get("service") or "")),
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
                 "max_commanded_joint_velocity_ratio": round(self.max_cmd_qd_ratio, 4),

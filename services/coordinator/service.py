@@ -12,10 +12,9 @@ resumes only when everything is back.
 from __future__ import annotations
 
 import logging
+from collections import deque
 
 import numpy as np
-
-from collections import deque
 
 from services.coordinator import params as run_params
 from services.coordinator.mission import Mission, Observation

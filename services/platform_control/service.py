@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 
+from services.platform_control import params as run_params
 from services.platform_control.route import RouteFollower, guided_step
 from services.platform_control.step import (
     INPUT_KEYS,
@@ -18,7 +19,6 @@ from services.platform_control.step import (
     control_step,
     initial_state,
 )
-from services.platform_control import params as run_params
 from shared import keys, processes
 from shared.exceptions import SettingsError
 from shared.runtime import Input, Service, StepContext

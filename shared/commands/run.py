@@ -25,12 +25,13 @@ from pathlib import Path
 from shared import keys, processes
 from shared.bus import DEFAULT_ENDPOINT, Bus, BusSettings
 from shared.evaluation import RunRecorder, run_end
+from shared.param_client import ServiceQueryError, load_param_file, set_params
 from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 # What --record keeps: everything but the camera frames (230 kB each, 20 a second).
 RECORDED = (keys.CLOCK, keys.ODOM, keys.SCAN, keys.JOINTS, keys.GRIPPER, "state/**", "perception/**",
-            "coord/**", "cmd/**", "truth/**", "telemetry/**", "health/**")
+            "coord/**", "cmd/**", "truth/**", "telemetry/**", "health/**", keys.SRV_PARAM_EVENTS_ALL)
 START_TIMEOUT_S = 180.0  # s: importing numpy, SciPy, cvxpy and OpenCV takes minutes on a loaded 2-core host
 DEATH_GRACE_S = 5.0  # wall s the run goes on after a service died, so the supervisor's stop is recorded
 
@@ -161,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(scenario_path)
         host, port = _endpoint_port(args.listen)
-    except (ScenarioError, ValueError) as exc:
+        param_changes = load_param_file(args.params, processes.CONTROLLERS) if args.params else []
+    except (ScenarioError, ValueError, ServiceQueryError) as exc:
         print(f"mobman run: {exc}", file=sys.stderr)
         return 2
     if not _port_free(host, port):
@@ -213,6 +215,8 @@ def run(args: argparse.Namespace) -> int:
                 procs.start(name, [sys.executable, "-m", processes.module_for(name), *reads])
             ended_by = _wait_for(lambda: all(n in alive for n in processes.CONTROLLERS), procs, interrupted,
                                  START_TIMEOUT_S, "controllers")
+            if ended_by == "ok" and param_changes:
+                ended_by = _send_param_changes(bus, args.params, param_changes)
             if ended_by == "ok":
                 sim_args = [sys.executable, "-m", processes.module_for(processes.SIM), *scenario_arg, "--seed", str(seed)]
                 procs.start(processes.SIM, sim_args)
@@ -233,7 +237,22 @@ def run(args: argparse.Namespace) -> int:
     wall = time.monotonic() - wall0
     metrics = recorder.write(out, wall, ended_by)
     _summary(metrics, out)
+    if ended_by == "bad_params":
+        return 2
     return 0 if metrics["success"] else 1
+
+
+def _send_param_changes(bus, path: str, changes) -> str:
+    """``--params``: every change of the file through the services' ``srv/<service>/params``, before the
+    simulator's first tick, so a named tick is one the service has not stepped yet. "ok" or "bad_params"."""
+    for change in changes:
+        try:
+            set_params(bus, change.service, change.values, change.tick, who=f"mobman run --params {path}")
+        except ServiceQueryError as exc:
+            print(f"mobman run: --params {path}: {exc}", file=sys.stderr)
+            return "bad_params"
+    print(f"mobman run: --params {path}: {len(changes)} change(s) accepted", flush=True)
+    return "ok"
 
 
 def _start_viewer(args, robot: str, env: dict, log_dir: Path) -> subprocess.Popen:
@@ -331,6 +350,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--view", action="store_true", help="also serve a live Foxglove view (mobman view) on 127.0.0.1:--view-port")
     p.add_argument("--view-port", type=int, default=8765, help="port of the --view Foxglove WebSocket server (default 8765)")
+    p.add_argument("--params", metavar="FILE.toml",
+                   help="run-time parameters: [SERVICE] tables from the start, [[at]] tick/service/set at a tick "
+                        "(what mobman param dump writes; docs/parameters.md)")
     p.add_argument("--record", metavar="FILE.mcap", help="also record the run's key space (all but camera frames) into MCAP")
 
 
