@@ -132,7 +132,8 @@ class ZenohTransport:
         def on_query(query: zenoh.Query) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             who = query.attachment.to_bytes() if query.attachment is not None else b""
-            query.reply(query.key_expr, handler(payload, who))
+            # on its own key, not the query's expression: replies to srv/*/params must stay apart
+            query.reply(key, handler(payload, who))
 
         queryable = self.session.declare_queryable(key, on_query)
         self._entities.append(queryable)
@@ -140,7 +141,11 @@ class ZenohTransport:
 
     def query(self, key_expr: str, payload: bytes, timeout: float, attachment: bytes) -> list[bytes]:
         out = []
-        for reply in self.session.get(key_expr, payload=payload, timeout=timeout, attachment=attachment):
+        # ALL: a key expression (srv/*/params) asks every matching queryable, not the best one
+        replies = self.session.get(key_expr, payload=payload, timeout=timeout, attachment=attachment,
+                                   target=zenoh.QueryTarget.ALL,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
+        for reply in replies:
             if reply.ok is not None:
                 out.append(reply.ok.payload.to_bytes())
         return out
