@@ -134,6 +134,7 @@ class Simulator(Process):
         self._render = None
         self._camera_warned = False
         self._camera_failures = 0
+        self.summary: dict = {}  # srv/sim/state: the world as of the last published tick
         log.info("scenario %s (%s), seed %d, rate %.1f Hz, sensors %s: laser bias %+.4f m, wheel scale %s, "
                  "track %+.4f", sc.name, settings.scenario_path, sim.seed, sc.rate, cfg.profile,
                  self.errors.laser.bias, np.round(self.errors.odometry.wheel_scale, 4).tolist(),
@@ -207,8 +208,22 @@ class Simulator(Process):
             return self.frames[0]
         return self.frames.pop(0)
 
+    def state_message(self) -> dict:
+        """The world in brief: time, the platform, what is held, objects, people, contacts, counters."""
+        return dict(self.summary)
+
+    def _summarize(self) -> None:
+        w, p = self.world, self.world.platform
+        self.summary = {"tick": w.tick, "t": w.t, "x": p.x, "y": p.y, "theta": p.theta, "v": p.v, "omega": p.omega,
+                        "holding": w.gripper.holding, "collision": bool(w.collision),
+                        "objects": {name: pos.tolist() for name, pos in sorted(w.objects.items())},
+                        "movers": w.movers().tolist(), "command_timeouts": dict(self.command_timeouts),
+                        "counters": w.counters.as_dict()}
+
     def publish_tick(self, mode: str) -> None:
         w = self.world
+        self._summarize()
+        self.service_interface().apply_due(w.tick, w.t)
         self._publish(keys.CLOCK, {"tick": w.tick, "dt": self.dt, "mode": mode})
         self._publish(keys.ODOM, sensors.odom_message(w))
         self._publish(keys.JOINTS, sensors.joints_message(w, self.model.joint_noise, self.joint_rng))
@@ -239,6 +254,7 @@ class Simulator(Process):
         for key in keys.COMMANDS:
             node.bus.subscribe(key, self.inbox.on_message)
         node.bus.watch_liveliness(keys.ALIVE_ALL, self.inbox.on_alive)
+        self.service_interface().declare(node.bus)
 
     def wait_for_services(self) -> None:
         wanted = set(self.sim.wait_for)

@@ -37,19 +37,20 @@ def main() -> int:
     port = int(args.listen.rsplit(":", 1)[1])
     run = subprocess.Popen([sys.executable, "-m", "shared.cli", "run", "--listen", args.listen, "--out", str(out), "--quiet"],
                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    misses = 0
     times: dict[str, list[float]] = {"state platform_control": [], "state coordinator": [], "params set platform_control": []}
     try:
         wait_port(port, timeout=120)
         with Bus(BusSettings(robot="mm1", mode="client", connect=[args.listen]), name="bench-params") as bus:
             deadline = time.monotonic() + 180
-            while time.monotonic() < deadline:
+            listed: list[dict] = []
+            while time.monotonic() < deadline and len(listed) < 5:
                 try:
-                    state(bus, "coordinator", timeout=1.0)
-                    break
+                    listed = list_params(bus, timeout=1.0)
                 except ServiceQueryError:
                     time.sleep(0.2)
-            listed = list_params(bus)
             period = 1.0 / args.rate
+            misses = 0
             while run.poll() is None:
                 t_next = time.monotonic() + period
                 try:
@@ -61,7 +62,9 @@ def main() -> int:
                         ask()
                         times[what].append(time.perf_counter() - t0)
                 except ServiceQueryError:
-                    break  # the run is ending
+                    if run.poll() is not None or misses > 20:
+                        break  # the run is ending
+                    misses += 1
                 time.sleep(max(0.0, t_next - time.monotonic()))
     finally:
         if run.poll() is None:
@@ -71,6 +74,7 @@ def main() -> int:
         if ts:
             ms = np.array(ts) * 1e3
             print(f"  {what:28s} n={len(ms):5d}  p50 {np.percentile(ms, 50):6.2f} ms  p99 {np.percentile(ms, 99):6.2f} ms")
+    print(f"  unanswered asks: {misses}")
     print("parameters per service:")
     for reply in listed:
         names = [p["name"] for p in reply["params"]]
