@@ -93,6 +93,8 @@ def run_param(args: argparse.Namespace) -> int:
     except zenoh.ZError as exc:
         print(f"{PROG}: cannot reach the robot: {str(exc).split(' at ')[0]}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # `mobman param list | head`
+        return 0
     return 0
 
 

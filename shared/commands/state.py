@@ -75,14 +75,17 @@ def run_state(args: argparse.Namespace) -> int:
         if args.watch:
             try:
                 return watch(bus, args.service, args.period, args.timeout, args.json)
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, BrokenPipeError):
                 return 0
         try:
             reply = state(bus, args.service, timeout=args.timeout or 5.0)
         except ServiceQueryError as exc:
             print(f"{PROG}: {exc}", file=sys.stderr)
             return 1
-        print(json.dumps({"service": args.service, "tick": reply.get("tick"), "state": shorten(reply["state"])}, indent=1))
+        try:
+            print(json.dumps({"service": args.service, "tick": reply.get("tick"), "state": shorten(reply["state"])}, indent=1))
+        except BrokenPipeError:  # `mobman state X | head`
+            pass
     return 0
 
 
