@@ -149,7 +149,7 @@ Rule = Callable[[Mapping[str, Any]], str | None]
 class ParamSet:
     """The parameters of one service on its live configuration (``root``: the service object).
 
-    Thread-safe: the Zenoh callbacks ``list``/``get``/``propose`` and the loop's ``apply_due`` share one lock.
+    Thread-safe: the Zenoh callbacks ``listing``/``get``/``propose`` and the loop's ``apply_due`` share one lock.
     ``rules``: extra cross-parameter checks over the full value map (name -> value); a rule returns a
     reason to refuse, or None.
     """
@@ -171,7 +171,7 @@ class ParamSet:
     def values(self) -> dict[str, Any]:
         return {name: _plain(read_path(self.root, p.path)) for name, p in self.params.items()}
 
-    def list(self) -> list[dict]:
+    def listing(self) -> list[dict]:
         with self._lock:
             current = self.values()
         return [p.describe(self.defaults[n], current[n]) for n, p in self.params.items()]

@@ -58,7 +58,7 @@ class ServiceInterface:
             return base | {"ok": op == "list", "params": [], "error": "" if op == "list" else f"{self.name} has no parameters"}
         try:
             if op == "list":
-                return base | {"ok": True, "params": self.params.list(), "pending": self.params.pending()}
+                return base | {"ok": True, "params": self.params.listing(), "pending": self.params.pending()}
             if op == "get":
                 return base | {"ok": True, "param": self.params.get(str(request.get("name", "")))}
             if op == "set":

@@ -56,7 +56,7 @@ def ps():
 
 def test_values_and_defaults_come_from_the_live_configuration(ps):
     assert ps.values() == {"tau": 0.1, "lo": 1.0, "hi": 2.0, "slip": 0.03, "n": 3, "on": True}
-    listed = {p["name"]: p for p in ps.list()}
+    listed = {p["name"]: p for p in ps.listing()}
     assert listed["tau"] == {"name": "tau", "type": "float", "unit": "s", "default": 0.1, "value": 0.1,
                              "description": "a time constant", "safety": False, "min": 0.01, "max": 5.0}
     assert "min" not in listed["on"]
