@@ -115,3 +115,32 @@ def test_a_wrong_path_or_a_duplicate_fails_at_start_up():
         ParamSet(Root(), (Param("x", "config.inner.nope", "float", "-", 0, 1, "x"),))
     with pytest.raises(ValueError, match="twice"):
         ParamSet(Root(), (DECLS[0], DECLS[0]))
+
+
+def test_a_parameter_file_names_services_and_ticks(tmp_path):
+    from shared.param_client import ServiceQueryError, load_param_file
+
+    good = tmp_path / "good.toml"
+    good.write_text('[platform_control]\ntau = 0.2\n\n[[at]]\ntick = 40\nservice = "coordinator"\nset = { tau = 0.5 }\n')
+    changes = load_param_file(good, ("platform_control", "coordinator"))
+    assert [(c.service, c.values, c.tick) for c in changes] == [("platform_control", {"tau": 0.2}, None),
+                                                                ("coordinator", {"tau": 0.5}, 40)]
+    for text, what in (("[nosuch]\nx = 1\n", "nosuch"), ('[[at]]\ntick = -1\nservice = "coordinator"\nset = {tau = 1}\n', "tick"),
+                       ('[[at]]\ntick = 3\nservice = "coordinator"\n', "exactly"), ("tau = [\n", "Invalid value")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ServiceQueryError, match=what) as err:
+            load_param_file(bad, ("platform_control", "coordinator"))
+        assert err.value.reason == "bad_file" and str(bad) in str(err.value)
+
+
+def test_mobman_run_refuses_a_bad_parameter_file_before_starting_anything(tmp_path, capsys):
+    from shared.cli import main
+    from tests.conftest import free_port
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[platform_controll]\ntau = 0.2\n")
+    out = tmp_path / "out"
+    assert main(["run", "--params", str(bad), "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "platform_controll" in err and not out.exists()
