@@ -7,7 +7,9 @@ stepping), so a set applies at their next step.
 
 from __future__ import annotations
 
+import sys
 import threading
+import time
 import tomllib
 from contextlib import ExitStack
 
@@ -164,3 +166,29 @@ def test_the_cli_sets_and_says_why_it_refuses_in_one_line(system, capsys):
     assert cli_main(["state", "localization", *conn]) == 0
     assert '"theta"' in capsys.readouterr().out
     set_params(bus, "platform_control", {"stop_margin": 0.05, "tau": 0.1}, who="reset")
+
+
+def test_an_applied_change_is_in_a_recording(system, tmp_path):
+    """`mobman record` (as `mobman run --record` starts it, with srv/*/params/events among its keys)."""
+    from shared import codec
+    from shared.recording import read_recording
+    from tests.conftest import Process
+    from tests.monitoring.test_record_replay_integration import cli_env, stop_recorder
+
+    bus, _, _, router = system
+    path = tmp_path / "changes.mcap"
+    rec = Process([sys.executable, "-m", "shared.cli", "record", "-o", str(path), "--quiet",
+                   f"mobman/tparams/{keys.SRV_PARAM_EVENTS_ALL}", "--connect", router.endpoint], cli_env(),
+                  tmp_path / "record.log")
+    try:
+        wait_until(lambda: path.exists(), 30, what="the recording file")
+        time.sleep(1.0)  # the subscription reaches the router
+        set_params(bus, "coordinator", {"epsilon_q": 0.2}, who="recorded")
+        wait_until(lambda: values_of(bus, "coordinator")["epsilon_q"] == 0.2, timeout=10, what="applied")
+        time.sleep(0.5)
+    finally:
+        stop_recorder(rec)
+        set_params(bus, "coordinator", {"epsilon_q": 0.15}, who="reset")
+    events = [codec.decode(m.data) for m in read_recording(path).messages
+              if m.key == f"mobman/tparams/{keys.srv_param_events('coordinator')}"]
+    assert [e["changes"] for e in events if e["who"] == "recorded"] == [{"epsilon_q": {"old": 0.15, "new": 0.2}}]
