@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -21,6 +22,8 @@ from tests.conftest import ROOT, free_port, wait_port
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 RUN_TIMEOUT_S = 600
+# A loaded machine must not change the lockstep results (as tests/campaign): no input may be given up on.
+ENV = dict(os.environ, MOBMAN_LOCKSTEP_TIMEOUT="60", MOBMAN_COMMAND_TIMEOUT="60")
 DT = 0.05  # s, the paper scenario's 20 Hz
 TAU_TICK, SLOW_TICK, FAST_TICK = 40, 50, 70
 V_SLOW = 0.15  # m/s
@@ -57,7 +60,7 @@ def run(out: Path, scenario: Path, *args: str, watch: bool = False) -> tuple[sub
     port = free_port()
     argv = [sys.executable, "-m", "shared.cli", "run", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}",
             "--scenario", str(scenario), "--quiet", *args]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     watcher = None
     try:
         if watch:
