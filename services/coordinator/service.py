@@ -12,7 +12,6 @@ resumes only when everything is back.
 from __future__ import annotations
 
 import logging
-from collections import deque
 
 import numpy as np
 
@@ -31,6 +30,7 @@ log = logging.getLogger("mobman.coordinator")
 
 UNTRACKED = "pose not trusted"  # stop reason while state/pose.tracking is false
 NO_TARGET_ALPHA = np.array([-1.0, -1.0, 1.0])
+PHASE_CHANGES_KEPT = 500
 
 
 def tool_in_world(pose_xyt, q) -> np.ndarray:
@@ -85,8 +85,9 @@ class Coordinator(Service):
         self.untracked_ticks = 0
         self.last_plan = None
         self.last_weights: dict = {}
-        # every phase change (bounded): srv/coordinator/state carries them, so a watcher misses none
-        self.phase_changes: deque[dict] = deque(maxlen=500)
+        # every phase change (the last PHASE_CHANGES_KEPT): srv/coordinator/state carries them, so a watcher
+        # misses none; a tuple replaced whole, as the Zenoh thread reads it while the loop appends
+        self.phase_changes: tuple[dict, ...] = ()
         self.phase_seq = 0
 
     # -- supervisor ------------------------------------------------------------
@@ -206,8 +207,9 @@ class Coordinator(Service):
             name = self.scenario.tasks[tr.task].pick if tr.task < len(self.scenario.tasks) else "-"
             log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
             self.phase_seq += 1
-            self.phase_changes.append({"seq": self.phase_seq, "t": float(tr.t), "task": int(tr.task), "pick": name,
-                                       "old": tr.old, "new": tr.new, "reason": tr.reason})
+            change = {"seq": self.phase_seq, "t": float(tr.t), "task": int(tr.task), "pick": name,
+                      "old": tr.old, "new": tr.new, "reason": tr.reason}
+            self.phase_changes = (*self.phase_changes[-(PHASE_CHANGES_KEPT - 1):], change)
         self.mission.transitions.clear()
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:

@@ -114,7 +114,8 @@ def test_the_same_changes_give_the_same_timeline_and_another_than_without(runs):
     # A run that ends at max_time is stopped by `mobman run` once it hears the simulator pass it, so one
     # run may hold a tick more at the end; every tick up to max_time is the same, byte for byte.
     first, second = (within(tmp / name / "timeline.csv", MAX_TIME) for name in ("first", "second"))
-    assert len(first) > (MAX_TIME - 0.5) / DT and first == second
+    timeouts = [json.loads((tmp / n / "metrics.json").read_text())["lockstep"] for n in ("first", "second")]
+    assert len(first) > (MAX_TIME - 0.5) / DT and first == second, f"lockstep timeouts: {timeouts}"
     changed, without = rows_of(tmp / "first"), rows_of(tmp / "without")
     assert len(without) >= SLOW_TICK
     differ = [k for k in range(len(without)) if changed[k] != without[k]]
