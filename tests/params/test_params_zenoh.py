@@ -165,6 +165,10 @@ def test_the_cli_sets_and_says_why_it_refuses_in_one_line(system, capsys):
     assert tomllib.loads(capsys.readouterr().out)["platform_control"]["stop_margin"] == 0.1
     assert cli_main(["state", "localization", *conn]) == 0
     assert '"theta"' in capsys.readouterr().out
+    assert cli_main(["state", "nosuch", *conn]) == 2 and capsys.readouterr().err.strip().count("\n") == 0
+    assert cli_main(["param", "list", *conn]) == 0
+    listing = capsys.readouterr().out
+    assert all(f"{name} (tick " in listing for name in processes.CONTROLLERS)
     set_params(bus, "platform_control", {"stop_margin": 0.05, "tau": 0.1}, who="reset")
 
 
