@@ -566,7 +566,9 @@ class ServiceRunner:
     # the loop ------------------------------------------------------------------
     def _run_step(self, ctx: StepContext) -> None:
         # the tick boundary: parameter changes due now apply before the step, never during it
-        self.interface.apply_due(ctx.tick, ctx.stamp)
+        applied = self.interface.apply_due(ctx.tick, ctx.stamp)
+        if applied:
+            self.node.health.count("param_changes", len(applied))  # health/<name> counters
         t0 = time.perf_counter()
         try:
             outputs = self.service.step(ctx)
