@@ -28,10 +28,10 @@ pytestmark = pytest.mark.integration
 class Running:
     """A service on its own node and thread (what main_for does, without signals)."""
 
-    def __init__(self, name: str, router: Router, robot: str):
-        cls = service_class(name)
+    def __init__(self, name: str, router: Router, robot: str, cls=None, extra: tuple[str, ...] = ()):
+        cls = cls or service_class(name)
         settings = parse_settings(cls, ["--time-mode", "realtime", "--robot", robot, "--mode", "client",
-                                        "--connect", router.endpoint], env={})
+                                        "--connect", router.endpoint, *extra], env={})
         self.service = configure_from_settings(cls, settings)
         self.node = Node(settings, health_extra=self.service.health_extra, install_signals=False, announce=False)
         self.thread = threading.Thread(target=self.service.run, args=(self.node,), daemon=True)
@@ -196,3 +196,28 @@ def test_an_applied_change_is_in_a_recording(system, tmp_path):
     events = [codec.decode(m.data) for m in read_recording(path).messages
               if m.key == f"mobman/tparams/{keys.srv_param_events('coordinator')}"]
     assert [e["changes"] for e in events if e["who"] == "recorded"] == [{"epsilon_q": {"old": 0.15, "new": 0.2}}]
+
+
+def test_the_simulator_answers_its_state(system):
+    """srv/sim/state: the world in brief, as of the last published tick (another robot name: the
+    controllers above do not see this clock)."""
+    from shared.bus import Bus, BusSettings
+    from sim.service import Simulator
+
+    _, _, _, router = system
+    with Running("sim", router, "tsim", cls=Simulator, extra=("--camera-every", "0")), \
+            Bus(BusSettings(robot="tsim", mode="client", connect=[router.endpoint]), name="tester") as bus:
+        first = wait_until(lambda: _state_or_none(bus, "sim"), timeout=20, what="the simulator's state")
+        later = wait_until(lambda: (r := _state_or_none(bus, "sim")) and r["tick"] > first["tick"] + 5 and r,
+                           timeout=20, what="ticks going on")
+        body = later["state"]
+        assert abs(body["tick"] - later["tick"]) <= 1 and abs(body["t"] - 0.05 * body["tick"]) < 1e-9  # read apart
+        assert {"x", "y", "theta", "holding", "objects", "movers", "counters"} <= set(body)
+        assert list_params(bus, "sim")[0]["params"] == []  # the simulator has no run-time parameters (yet)
+
+
+def _state_or_none(bus, service):
+    try:
+        return state(bus, service, timeout=1.0)
+    except ServiceQueryError:
+        return None
