@@ -144,3 +144,28 @@ def test_mobman_run_refuses_a_bad_parameter_file_before_starting_anything(tmp_pa
     assert main(["run", "--params", str(bad), "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "platform_controll" in err and not out.exists()
+
+
+def test_the_service_interface_on_the_in_memory_bus():
+    """The same queryables on shared.transport.MemoryHub (the runtime's fast-test transport)."""
+    from shared.bus import Bus, BusSettings
+    from shared.service_interface import ServiceInterface
+    from shared.transport import MemoryHub
+
+    hub = MemoryHub()
+    root = Root()
+    iface = ServiceInterface("demo", ParamSet(root, DECLS[:-1]), lambda: {"n": root.config.n})
+    with Bus(BusSettings(robot="r"), "demo", hub.transport()) as svc, Bus(BusSettings(robot="r"), "cli", hub.transport()) as cli:
+        events = []
+        cli.subscribe("srv/demo/params/events", lambda _k, m: events.append(m))
+        iface.declare(svc)
+        iface.apply_due(3)
+        assert cli.query("srv/demo/state")[0] == {"ok": True, "service": "demo", "tick": 3, "stamp": None, "state": {"n": 3}}
+        refused = cli.query("srv/demo/params", {"op": "set", "values": {"n": 2}, "at_tick": 3})[0]
+        assert refused["ok"] is False and refused["reason"] == "past_tick"
+        accepted = cli.query("srv/demo/params", {"op": "set", "values": {"n": 5}})[0]
+        assert accepted["applies_at_tick"] == 4 and accepted["accepted"] == {"n": 5}
+        assert cli.query("srv/demo/params", {"op": "nope"})[0]["reason"] == "bad_request"
+        iface.apply_due(4)
+        assert cli.query("srv/*/state")[0]["state"] == {"n": 5}
+        assert [e["changes"] for e in events] == [{"n": {"old": 3, "new": 5}}] and events[0]["who"] == "cli"
