@@ -15,6 +15,7 @@ import logging
 
 import numpy as np
 
+from services.coordinator import params as run_params
 from services.coordinator.mission import Mission, Observation
 from shared import keys, processes, robot
 from shared.dynamics.competitive import integrate_competition
@@ -29,6 +30,7 @@ log = logging.getLogger("mobman.coordinator")
 
 UNTRACKED = "pose not trusted"  # stop reason while state/pose.tracking is false
 NO_TARGET_ALPHA = np.array([-1.0, -1.0, 1.0])
+PHASE_CHANGES_KEPT = 500
 
 
 def tool_in_world(pose_xyt, q) -> np.ndarray:
@@ -82,6 +84,11 @@ class Coordinator(Service):
         self.untracked_waits = 0  # times the mission waited for localization to trust its pose again
         self.untracked_ticks = 0
         self.last_plan = None
+        self.last_weights: dict = {}
+        # every phase change (the last PHASE_CHANGES_KEPT): srv/coordinator/state carries them, so a watcher
+        # misses none; a tuple replaced whole, as the Zenoh thread reads it while the loop appends
+        self.phase_changes: tuple[dict, ...] = ()
+        self.phase_seq = 0
 
     # -- supervisor ------------------------------------------------------------
     def _stop_reason(self, ctx: StepContext) -> str | None:
@@ -180,8 +187,9 @@ class Coordinator(Service):
         self.w = np.abs(integrate_competition(
             self.w, alpha, gamma, comp.tau, ctx.dt, max_substep=comp.max_substep, noise_std=comp.noise_std, rng=ctx.rng, w_floor=comp.w_floor
         ))
+        self.last_weights = self._weights_message(alpha, gamma, d_tar)
         return {
-            keys.WEIGHTS: self._weights_message(alpha, gamma, d_tar),
+            keys.WEIGHTS: self.last_weights,
             keys.PLAN: self._plan_message(plan, False, None),
             keys.CMD_GRIPPER: {"close": bool(plan.gripper_close)},
             keys.telemetry(processes.COORDINATOR, "mission"): {
@@ -198,11 +206,26 @@ class Coordinator(Service):
         for tr in self.mission.transitions:
             name = self.scenario.tasks[tr.task].pick if tr.task < len(self.scenario.tasks) else "-"
             log.info("t=%.2f task %d (%s): %s -> %s: %s", tr.t, tr.task, name, tr.old, tr.new, tr.reason)
+            self.phase_seq += 1
+            change = {"seq": self.phase_seq, "t": float(tr.t), "task": int(tr.task), "pick": name,
+                      "old": tr.old, "new": tr.new, "reason": tr.reason}
+            self.phase_changes = (*self.phase_changes[-(PHASE_CHANGES_KEPT - 1):], change)
         self.mission.transitions.clear()
 
     def safe_outputs(self, ctx: StepContext) -> dict[str, dict]:
         plan = self.last_plan or self.mission.plan()
         return {keys.PLAN: self._plan_message(plan, True, "coordinator step failed")}
+
+    def param_declarations(self):
+        return run_params.PARAMS
+
+    def state_message(self) -> dict:
+        """Phase and task, the upper level's weights, the supervisor's stop, every phase change so far."""
+        plan = self.last_plan
+        return {"phase": self.mission.phase, "task": self.mission.task,
+                "task_name": None if plan is None or plan.task is None else self.scenario.tasks[plan.task].pick,
+                "stop_reason": self.stop_reason, "weights": dict(self.last_weights),
+                "phase_changes": list(self.phase_changes)}
 
     def health_extra(self) -> dict:
         return {"phase": self.mission.phase, "task": self.mission.task, "stopped_ticks": self.stopped_ticks, "stop_reason": self.stop_reason,
