@@ -63,6 +63,10 @@ RELEASE_OPEN_FRACTION = 0.8
 RELEASE_TIMEOUT_S = 3.0
 WITHDRAW_TIMEOUT_S = 4.0
 LOWER_TIMEOUT_S = 8.0
+# m: the gripper opens only this close to the set-down height (reached, or stopped there by contact);
+# stopped or timed out higher, the arm cannot get the object down from here: the place is tried from
+# another stand point instead of dropping the object from height
+RELEASE_HEIGHT_MAX = 0.025
 LOWER_TOL = 0.006  # m, the set-down pose is reached
 APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
 TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
@@ -428,13 +432,25 @@ class Mission:
         if dp <= LOWER_TOL:
             why = "set down: place height reached"
         elif self._settled_near(obs, self._set_down, PLACE_SETTLED_TOL):
-            why = f"set down: the object stopped descending {100 * dp:.1f} cm from the place height (contact)"
+            why = f"the object stopped descending {100 * dp:.1f} cm from the place height"
         elif self._since(obs.t) >= LOWER_TIMEOUT_S:
             why = f"lower time-out ({LOWER_TIMEOUT_S} s, {100 * dp:.1f} cm from the place height)"
         else:
             return
+        if dp > RELEASE_HEIGHT_MAX:
+            self._set_down_failed(obs, f"set-down height not reached: {why}")
+            return
         self._close = False
-        self._enter("release", obs.t, why)
+        self._enter("release", obs.t, "set down: " + why.removeprefix("set down: ") + (" (contact)" if dp > LOWER_TOL else ""))
+
+    def _set_down_failed(self, obs: Observation, why: str) -> None:
+        """Held too high over the surface to let go: another stand point, or the place fails (held)."""
+        rec = self.records[self.task]
+        if rec.place_attempts > self.max_retries:
+            self._close = False  # out of tries: a stated failure, as in transport
+            self._fail(obs, PLACE_BLOCKED, why)
+        elif self._plan_place(obs):
+            self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
 
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None

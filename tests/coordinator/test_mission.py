@@ -172,6 +172,41 @@ def test_lowering_stops_where_the_object_stops_descending(scenario):
     assert mis.phase == "release" and "stopped descending" in mis.transitions[-1].reason
 
 
+def test_an_object_held_too_high_over_the_surface_is_not_dropped(scenario):
+    """The arm cannot get down to the set-down height (it stops 3.5 cm over it, or times out 9 cm over
+    it): the gripper stays closed and the place is tried from another stand point; out of tries,
+    the place fails as blocked. Never a release from height (campaign household-s1-0007)."""
+    mis = Mission(scenario)
+    _, place = in_transport(mis)
+    set_down = mis.update(obs(3.0, place, holding="bottle")).tool_target
+    assert mis.phase == "lower"
+    high = set_down.copy()
+    high[2, 3] += 0.035  # inside the settle tolerance, above RELEASE_HEIGHT_MAX
+    t = 3.0
+    while mis.phase == "lower":
+        t += 0.05
+        plan = mis.update(obs(t, high, holding="bottle"))
+        assert t < 3.0 + m.SETTLED_S + 0.5
+    assert mis.phase == "transport" and plan.gripper_close, mis.transitions[-1]
+    assert "set-down height not reached" in mis.transitions[-1].reason and mis.records[0].place_attempts == 2
+    # the lower time-out, 9 cm over the set-down height and still creeping down, on every try left
+    while mis.phase == "transport":
+        hover = plan.tool_target
+        t += 0.05
+        set_down = mis.update(obs(t, hover, holding="bottle")).tool_target
+        assert mis.phase == "lower", mis.transitions[-1]
+        t0 = t
+        while mis.phase == "lower":
+            t += 0.05
+            creeping = set_down.copy()
+            creeping[2, 3] += 0.09 - 0.001 * (t - t0)  # 1 mm/s: never settled, never down
+            plan = mis.update(obs(t, creeping, holding="bottle"))
+            assert t < t0 + m.LOWER_TIMEOUT_S + 0.5
+    assert mis.records[0].failure == m.PLACE_BLOCKED and not mis.records[0].placed
+    assert mis.records[0].place_attempts == mis.max_retries + 1
+    assert not any(tr.new == "release" for tr in mis.transitions), mis.transitions
+
+
 def test_stand_points_prefer_open_floor(scenario):
     place = scenario.tasks[0].place
     p = grasping.stand_point(scenario, place[:2], (2.8, 3.0))
