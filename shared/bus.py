@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from shared import codec, messages
+from shared.authority import UNAUTHORISED, TOKENS_ALL, Authority, token_key
 from shared.exceptions import DecodeError, MessageError, SettingsError
 from shared.transport import Transport, ZenohTransport
 
@@ -166,12 +167,17 @@ class Bus:
         self._seq: Counter[str] = Counter()
         self._pub_lock = threading.Lock()
         self._attachment = name.encode()
+        self.zid = ""  # the session's id once open: every published message carries it as ``src``
+        self.authority = Authority()
 
     # -- lifecycle ------------------------------------------------------------
     def open(self) -> "Bus":
         if self._transport is None:
             self._transport = ZenohTransport(self.settings.zenoh_config())
         self._transport.open()
+        self.zid = self._transport.zid()
+        # who holds which service: every subscriber of a key with a rightful publisher asks (shared/authority.py)
+        self._transport.watch_tokens(self.key(TOKENS_ALL), lambda key, alive: self.authority.on_token(self.suffix(key), alive))
         return self
 
     def close(self) -> None:
@@ -221,6 +227,7 @@ class Bus:
         out.setdefault("stamp", time.time() if stamp is None else stamp)
         out.setdefault("tick", tick)
         out["seq"] = self.next_seq(suffix)
+        out["src"] = self.zid
         payload = codec.encode(out)
         if check:
             messages.validate(suffix, codec.decode(payload))
@@ -251,6 +258,10 @@ class Bus:
             except (DecodeError, MessageError) as exc:
                 self.drops.drop(exc.reason, str(exc), key_suffix)
                 return
+            if not self.authority.allowed(key_suffix, msg.get("src") if isinstance(msg, dict) else None):
+                self.authority.count(key_suffix)
+                self.drops.drop(UNAUTHORISED, f"src {msg.get('src') if isinstance(msg, dict) else None!r}", key_suffix)
+                return
             try:
                 callback(key_suffix, msg)
             except Exception:  # a bug in a callback must not kill the transport's thread
@@ -272,6 +283,10 @@ class Bus:
         if self._transport is None:
             raise RuntimeError("bus is not open")
         return self._transport.declare_token(self.key(suffix))
+
+    def declare_authority(self, service: str):
+        """Declare that this session holds ``service``: ``alive/<service>/<zid>`` (shared/authority.py)."""
+        return self.declare_token(token_key(service, self.zid))
 
     def watch_liveliness(self, suffix_expr: str, on_change: Callable[[str, bool], None]):
         """Call ``on_change(suffix, alive)`` for every token matching, including those already present."""

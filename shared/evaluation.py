@@ -14,6 +14,7 @@ import json
 import math
 import threading
 import time
+from typing import Any
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,7 +64,11 @@ class RunRecorder:
     routes: list[np.ndarray] = field(default_factory=list)
     last_route: dict | None = None
 
-    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE, keys.CMD_ARM, keys.health("sim"))
+    # every service's health: the sim's figures, and each one's authority verdicts (unauthorised drops)
+    health: dict[str, dict] = field(default_factory=dict)
+    own_authority: Any = None  # the recorder's own Bus authority (shared/authority.py), set by whoever subscribes
+
+    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE, keys.CMD_ARM, "health/*")
 
     def on_message(self, key: str, msg: dict) -> None:
         """Bus callback: store only (it runs on a zenoh thread)."""
@@ -76,8 +81,10 @@ class RunRecorder:
             if key == keys.ROUTE:
                 self._on_route(msg)
                 return
-            if key == keys.health("sim"):
-                self.sim_health = msg
+            if key.startswith("health/"):
+                self.health[key.split("/", 1)[1]] = msg
+                if key == keys.health("sim"):
+                    self.sim_health = msg
                 return
             if key == keys.CMD_ARM:
                 qd = np.asarray(msg.get("qd", np.zeros(7)), dtype=float)
@@ -232,6 +239,7 @@ class RunRecorder:
                 "max_abs_qd_radps": round(float(np.max(np.abs(truth.get("qd", np.zeros(7))))), 4) if truth else None,
             },
             "route": self._route_metrics(),
+            "authority": self._authority_metrics(),
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
                 "max_commanded_joint_velocity_ratio": round(self.max_cmd_qd_ratio, 4),
@@ -240,6 +248,22 @@ class RunRecorder:
                 "sim_counters": counters,
             },
         }
+
+    def _authority_metrics(self) -> dict:
+        """Messages dropped because their session does not hold the key's rightful service, per
+        consumer (its last health report; ``run``: the recorder itself), and second sessions that
+        declared a service (docs/architecture.md, "Who may publish what")."""
+        with self._lock:
+            reports = {name: h.get("authority") or {} for name, h in self.health.items()}
+        if self.own_authority is not None:
+            reports["run"] = self.own_authority.snapshot()
+        unauthorised = {name: dict(r.get("unauthorised", {})) for name, r in reports.items() if r.get("unauthorised")}
+        conflicts: dict[str, int] = {}
+        for r in reports.values():
+            for service, n in (r.get("conflicts") or {}).items():
+                conflicts[service] = max(conflicts.get(service, 0), int(n))
+        return {"unauthorised_total": int(sum(sum(v.values()) for v in unauthorised.values())),
+                "unauthorised": unauthorised, "second_sessions": conflicts}
 
     def _route_metrics(self) -> dict | None:
         """The route layer's figures (None with ``--route off``: no plan/route was heard)."""

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared import keys
+from shared import keys, robot
 from shared.exceptions import MessageError
+from shared.kinematics import VELOCITY_LIMITS
 
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # the largest legitimate message is a camera frame (~230 kB)
 MAX_ARRAY_LEN = 4096  # no list field is longer (361 beams, 16 pose entries)
@@ -37,16 +38,23 @@ class Field:
     hi: float = math.inf
     optional: bool = False
     nullable: bool = False
+    limits: tuple[float, ...] | None = None  # arrays: a bound on |element i| (physical limits per joint)
 
 
 F = Field
 BIG = 1e6  # generic bound for positions, distances (m) and similar
 SPEED = 100.0  # no speed in this system is anywhere near 100 m/s or rad/s
+# Commands: the physical limits with a small margin, so a stranger's "max" is still a speed the
+# robot is built for (and the simulator, the bridges and the safety layer clip below it).
+LIMIT_MARGIN = 1.05
+WHEEL_SPEED_MAX = 1.1 * (robot.V_MAX + robot.YAW_RATE_MAX * robot.WHEELBASE / 2.0) / (math.pi * robot.WHEEL_DIAMETER)  # rev/s
+JOINT_SPEED_MAX = tuple(float(v) * LIMIT_MARGIN for v in VELOCITY_LIMITS)  # rad/s
 
 HEADER = {
     "stamp": F("float", lo=-1e9, hi=1e12),
     "seq": F("int", lo=0),
     "tick": F("int", lo=0, nullable=True, optional=True),
+    "src": F("str", optional=True),  # the publisher's session id (shared/authority.py)
 }
 
 SCHEMAS: dict[str, dict[str, Field]] = {
@@ -127,11 +135,11 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         "reason": F("str", optional=True),
     },
     keys.CMD_WHEELS: {
-        "u_left": F("float", lo=-SPEED, hi=SPEED),
-        "u_right": F("float", lo=-SPEED, hi=SPEED),
+        "u_left": F("float", lo=-WHEEL_SPEED_MAX, hi=WHEEL_SPEED_MAX),
+        "u_right": F("float", lo=-WHEEL_SPEED_MAX, hi=WHEEL_SPEED_MAX),
     },
     keys.CMD_ARM: {
-        "qd": F("array", (7,), lo=-SPEED, hi=SPEED),
+        "qd": F("array", (7,), lo=-SPEED, hi=SPEED, limits=JOINT_SPEED_MAX),
     },
     keys.CMD_GRIPPER: {
         "close": F("bool"),
@@ -186,6 +194,8 @@ def _check_array(name: str, value, spec: Field) -> np.ndarray:
         raise MessageError("not_finite", f"{name} holds NaN or inf")
     if arr.size and (arr.min() < spec.lo or arr.max() > spec.hi):
         raise MessageError("out_of_range", f"{name} outside [{spec.lo}, {spec.hi}]")
+    if spec.limits is not None and np.any(np.abs(arr) > np.asarray(spec.limits)):
+        raise MessageError("out_of_range", f"{name} beyond its per-element limits {[round(v, 3) for v in spec.limits]}")
     return arr.reshape(spec.shape)
 
 

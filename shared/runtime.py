@@ -238,6 +238,7 @@ class Node:
         """Declare ``alive/<name>``. Do it once subscriptions are in place, so that
         whoever sees the token can rely on the node hearing it."""
         if self._token is None:
+            self.bus.declare_authority(self.name)  # first: whoever sees alive/<name> can hear the session
             self._token = self.bus.declare_token(keys.alive(self.name))
 
     def __enter__(self) -> "Node":
@@ -266,6 +267,7 @@ class Node:
     def health_report(self) -> dict:
         report = {"service": self.name, "time_mode": self.settings.time_mode, **self.health.snapshot()}
         report["drops"] = self.bus.drops.snapshot()
+        report["authority"] = self.bus.authority.snapshot()
         if self._health_extra is not None:
             try:
                 report.update(self._health_extra())
@@ -397,6 +399,8 @@ class StepContext:
     fresh_keys: frozenset[str]
     alive: frozenset[str]
     rng: np.random.Generator
+    # services held by more than one session (shared/authority.py): a second commander
+    conflicts: frozenset[str] = frozenset()
 
     def fresh(self, key: str) -> bool:
         return key in self.fresh_keys
@@ -449,8 +453,12 @@ class ServiceRunner:
     def _on_clock(self, _key: str, msg: dict) -> None:
         now = time.monotonic()
         with self.inbox.cv:
-            if self._last_clock is not None and msg["tick"] < self._last_clock["tick"]:
-                self._reset_ticks()  # the simulator restarted
+            if self._last_clock is not None and msg["tick"] <= self._last_clock["tick"]:
+                if msg.get("src") == self._last_clock.get("src"):
+                    # the same clock going back (or repeating) is not a restart: one message never resets a service
+                    self.node.health.count("clock_not_forward")
+                    return
+                self._reset_ticks()  # another session's clock: the simulator really restarted
             self._last_clock = msg
             self._last_clock_at = now
             if self.mode == "lockstep":
@@ -492,7 +500,8 @@ class ServiceRunner:
             inputs[key] = msg
         for key, spec in self.service.inputs.items():
             inbox.forget_before(key, tick - spec.lag - 4)
-        return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(inbox.alive), self.rng)
+        return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(inbox.alive), self.rng,
+                           self.node.bus.authority.conflicts())
 
     def _next_lockstep(self, timeout: float) -> StepContext | None:
         cv = self.inbox.cv
@@ -536,7 +545,8 @@ class ServiceRunner:
             else:
                 tick, stamp = None, time.time()
             alive = frozenset(inbox.alive)
-        return StepContext(tick, stamp, self.period, "realtime", inputs, frozenset(fresh), alive, self.rng)
+        return StepContext(tick, stamp, self.period, "realtime", inputs, frozenset(fresh), alive, self.rng,
+                           self.node.bus.authority.conflicts())
 
     # the loop ------------------------------------------------------------------
     def _run_step(self, ctx: StepContext) -> None:

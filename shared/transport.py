@@ -12,6 +12,7 @@ Key expressions follow Zenoh: ``*`` matches one chunk, ``**`` any number.
 from __future__ import annotations
 
 import threading
+import uuid
 from collections.abc import Callable
 from typing import Protocol
 
@@ -35,6 +36,8 @@ class Transport(Protocol):
     def declare_token(self, key: str) -> object: ...
 
     def watch_tokens(self, key_expr: str, callback: TokenCallback) -> object: ...
+
+    def zid(self) -> str: ...
 
 
 def key_matches(key_expr: str, key: str) -> bool:
@@ -71,6 +74,10 @@ class ZenohTransport:
 
     def open(self) -> None:
         self._session = zenoh.open(self._config)
+
+    def zid(self) -> str:
+        """The session's Zenoh id (hex): what the authority tokens and the ``src`` header name."""
+        return str(self.session.zid())
 
     def close(self) -> None:
         if self._session is None:
@@ -193,6 +200,10 @@ class MemoryTransport:
         self._watchers: list = []
         self._tokens: list[str] = []
         self._open = False
+        self._zid = uuid.uuid4().hex  # a session id, as Zenoh's
+
+    def zid(self) -> str:
+        return self._zid
 
     def open(self) -> None:
         self._open = True

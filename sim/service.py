@@ -165,6 +165,15 @@ class Simulator(Process):
                 inbox.forget_before(k, tick + 1)
             return got
 
+    def on_command(self, key: str, msg: dict) -> None:
+        """A command (already heard by the authority check): in lockstep only for the tick being
+        stepped or before it; one stamped for a tick not yet published is dropped, counted."""
+        tick = msg.get("tick")
+        if self.settings.time_mode == "lockstep" and tick is not None and tick > self.world.tick:
+            self.node.bus.drops.drop("future_tick", f"tick {tick} > {self.world.tick}", key)
+            return
+        self.inbox.on_message(key, msg)
+
     def take_latest(self) -> dict[str, dict | None]:
         """Commands that came since the last call (realtime)."""
         inbox = self.inbox
@@ -237,7 +246,7 @@ class Simulator(Process):
     def activate(self, node: Node) -> None:
         self.node = node
         for key in keys.COMMANDS:
-            node.bus.subscribe(key, self.inbox.on_message)
+            node.bus.subscribe(key, self.on_command)
         node.bus.watch_liveliness(keys.ALIVE_ALL, self.inbox.on_alive)
 
     def wait_for_services(self) -> None:

@@ -16,7 +16,7 @@ import logging
 import numpy as np
 
 from services.coordinator.mission import Mission, Observation
-from shared import keys, processes, robot
+from shared import authority, keys, processes, robot
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.params import TopLevelParams
 from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, toplevel_competition
@@ -88,6 +88,9 @@ class Coordinator(Service):
         missing = [s for s in self.watched if s not in ctx.alive]
         if missing:
             return "not alive: " + ",".join(missing)
+        second = sorted(s for s in ctx.conflicts if s in authority.COMMANDERS)
+        if second:  # two sessions claim one commander: which one drives is not known, so nothing does
+            return "second commander: " + ",".join(second)
         stale = [k for k in ctx.stale() if k not in self.OPTIONAL]
         if stale:
             return "stale: " + ",".join(stale)

@@ -201,6 +201,7 @@ def run(args: argparse.Namespace) -> int:
         with Bus(BusSettings(robot=robot, mode="client", connect=[args.listen]), name="run") as bus:
             alive: set[str] = set()
             bus.watch_liveliness(keys.ALIVE_ALL, lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
+            recorder.own_authority = bus.authority
             for key in RunRecorder.KEYS:
                 bus.subscribe(key, recorder.on_message)
             if args.record:

@@ -1,0 +1,149 @@
+"""Command authority: each key has rightful publishers, and only their sessions are heard.
+
+The table (docs/architecture.md, "Who may publish what") is written once, here. Every
+process's session announces itself twice: ``alive/<service>`` (as before, for the
+supervisor and the tools) and ``alive/<service>/<zid>``, the *authority token*, which
+names the Zenoh session id that holds the service. Every message the Bus publishes
+carries that session id in its header (``src``). A consumer's Bus keeps, from the
+authority tokens it sees, which session holds which service, and drops (counted as
+``unauthorised``) any message on a key with a rightful publisher whose ``src`` is not
+a session holding one of the key's rightful services.
+
+Zenoh 1.x (zenoh-python 1.10) gives a sample a ``source_info`` only when the publisher
+sets it, and liveliness samples carry none, so the session id travels in the payload
+and in the token key. Both can be written by anyone who can reach the router: this
+stops a stray or misconfigured client, a replayed recording and a second instance of a
+service, but only the access control (deploy/zenoh/tls-acl: each identity may declare
+only its own ``alive/<service>/**`` and publish only its own keys) makes it unforgeable.
+
+Policy, for one key:
+* no rightful publisher (``health/``? no: see ``rightful``; free keys, ``srv/``): accepted;
+* none of its rightful services has ever held a token ("unclaimed": a standalone
+  service driven by a test or a tool): accepted;
+* otherwise accepted only from the session holding the service's token: the first
+  session that declared it, while its token lasts. A second session declaring the same
+  service is a *conflict*: counted, never heard, and reported (the coordinator's
+  supervisor stops the robot when a commander is in conflict). Once a claimed service
+  has no holder (it died), its keys are heard from nobody.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+
+from shared import keys
+from shared import processes as proc
+
+# Exact keys and their rightful publishers (the sensors: the simulator or that sensor's bridge).
+RIGHTFUL: dict[str, tuple[str, ...]] = {
+    keys.CLOCK: (proc.SIM,),
+    keys.ODOM: (proc.SIM, "segway_rmp"),
+    keys.SCAN: (proc.SIM, "sick_lms"),
+    keys.JOINTS: (proc.SIM, "kuka_fri"),
+    keys.CAMERA: (proc.SIM, "camera"),
+    keys.GRIPPER: (proc.SIM, "schunk_pg70"),
+    keys.TRUTH_STATE: (proc.SIM,),
+    keys.TRUTH_EVENTS: (proc.SIM,),
+    keys.POSE: (proc.LOCALIZATION,),
+    keys.MARKER: (proc.PERCEPTION,),
+    keys.WEIGHTS: (proc.COORDINATOR,),
+    keys.PLAN: (proc.COORDINATOR,),
+    keys.ROUTE: (proc.PLATFORM_CONTROL,),
+    keys.CMD_WHEELS: (proc.PLATFORM_CONTROL,),
+    keys.CMD_ARM: (proc.ARM_CONTROL,),
+    keys.CMD_GRIPPER: (proc.COORDINATOR,),
+}
+# Prefixes: everything under them belongs to these services.
+RIGHTFUL_PREFIXES: dict[str, tuple[str, ...]] = {
+    "coord/": (proc.COORDINATOR,),
+    "sensor/": (proc.SIM, *proc.BRIDGES),
+    "truth/": (proc.SIM,),
+    "cmd/": (),  # a command key not in the table has no rightful publisher: nobody is heard
+}
+# The services whose commands move the robot: a conflict on one of them stops it.
+COMMANDERS = (proc.PLATFORM_CONTROL, proc.ARM_CONTROL, proc.COORDINATOR)
+UNAUTHORISED = "unauthorised"
+
+
+def rightful(suffix: str) -> tuple[str, ...] | None:
+    """The services that may publish ``suffix``; None for a key anyone may publish.
+
+    ``health/<svc>``, ``telemetry/<svc>/…`` and ``alive/<svc>`` belong to ``<svc>``.
+    """
+    if suffix in RIGHTFUL:
+        return RIGHTFUL[suffix]
+    head, _, rest = suffix.partition("/")
+    if head in ("health", "telemetry", "alive") and rest:
+        return (rest.split("/", 1)[0],)
+    for prefix, services in RIGHTFUL_PREFIXES.items():
+        if suffix.startswith(prefix):
+            return services
+    return None
+
+
+def token_key(service: str, zid: str) -> str:
+    """The authority token of a session holding ``service``."""
+    return f"{keys.alive(service)}/{zid}"
+
+
+TOKENS_ALL = "alive/*/*"
+
+
+class Authority:
+    """Which session holds which service, from the authority tokens; the verdict on each message.
+
+    ``on_token`` is a liveliness callback (store only); ``check`` runs in subscriber callbacks.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._holders: dict[str, list[str]] = {}  # service -> zids in the order they declared
+        self._claimed: set[str] = set()
+        self.unauthorised: Counter[str] = Counter()  # by key
+        self.conflicts_seen: Counter[str] = Counter()  # by service: second sessions that declared it
+
+    def on_token(self, suffix: str, alive: bool) -> None:
+        parts = suffix.split("/")
+        if len(parts) != 3 or parts[0] != "alive":
+            return
+        service, zid = parts[1], parts[2]
+        with self._lock:
+            holders = self._holders.setdefault(service, [])
+            if alive and zid not in holders:
+                holders.append(zid)
+                self._claimed.add(service)
+                if len(holders) > 1:
+                    self.conflicts_seen[service] += 1
+            elif not alive and zid in holders:
+                holders.remove(zid)
+
+    def holder(self, service: str) -> str | None:
+        """The session heard for ``service``: the earliest declared that is still present."""
+        with self._lock:
+            holders = self._holders.get(service)
+            return holders[0] if holders else None
+
+    def conflicts(self) -> frozenset[str]:
+        """Services held by more than one session right now."""
+        with self._lock:
+            return frozenset(s for s, h in self._holders.items() if len(h) > 1)
+
+    def allowed(self, suffix: str, src: object) -> bool:
+        """Whether a message on ``suffix`` from session ``src`` (the header's ``src``) is heard."""
+        services = rightful(suffix)
+        if services is None:
+            return True
+        with self._lock:
+            if not any(s in self._claimed for s in services):
+                return not suffix.startswith("cmd/") or bool(services)
+            return any(self._holders.get(s) and self._holders[s][0] == src for s in services)
+
+    def count(self, suffix: str) -> None:
+        with self._lock:
+            self.unauthorised[suffix] += 1
+
+    def snapshot(self) -> dict:
+        with self._lock:
+            return {"unauthorised": dict(self.unauthorised), "conflicts": dict(self.conflicts_seen),
+                    "holders": {s: h[0] for s, h in self._holders.items() if h}}
