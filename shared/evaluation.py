@@ -240,6 +240,9 @@ class RunRecorder:
             },
             "route": self._route_metrics(),
             "authority": self._authority_metrics(),
+            # the simulator's independent safety layer (sim/safety.py): ticks it overrode the commander
+            "safety": {"platform_slowdowns": int(counters.get("safety_platform_slowdowns", 0)),
+                       "arm_holds": int(counters.get("safety_arm_holds", 0))},
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
                 "max_commanded_joint_velocity_ratio": round(self.max_cmd_qd_ratio, 4),

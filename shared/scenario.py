@@ -295,6 +295,13 @@ class _Reader:
 _TOP_KEYS = {"name", "seed", "max_time", "rate", "robot", "walls", "obstacles", "movers", "objects", "tasks", "sensors"}
 
 
+# Bounds of a scenario: far beyond any real one (the bundled and generated ones have at most a few
+# dozen of each), small enough that every process parses and simulates it quickly (10,000
+# obstacles ran 6 ticks in 40 s). Each refusal names its limit.
+MAX_FILE_BYTES = 1_000_000
+MAX_ITEMS = {"walls": 500, "obstacles": 200, "movers": 20, "objects": 50, "tasks": 50}
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
@@ -302,8 +309,13 @@ def load_scenario(path: str | Path) -> Scenario:
         ScenarioError: the file is missing, is not TOML, or a field is missing, of the wrong
             type or describes an impossible world (see ``validate_scenario``).
     """
+    if not str(path).strip():
+        raise ScenarioError("''", "(file)", "empty path: name a scenario file, or leave --scenario out for the default")
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(path, "(file)", f"{size} bytes: larger than the limit of {MAX_FILE_BYTES} bytes")
         text = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(path, "(file)", f"cannot read: {exc.strerror or exc}") from exc
@@ -320,6 +332,10 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     """Turn the TOML tables into typed records; checks types and shapes, not the geometry."""
     r = _Reader(file)
     r.no_unknown(data, "", _TOP_KEYS)
+    for name, limit in MAX_ITEMS.items():
+        items = data.get(name)
+        if isinstance(items, list) and len(items) > limit:
+            raise r.fail(name, f"{len(items)} entries: more than the limit of {limit}")
     robot_table = r.table(data, "robot", "", {"start", "arm_home"})
     start = r.vector(robot_table, "start", "robot.", 3)
     arm_home = r.vector(robot_table, "arm_home", "robot.", 7, default=list(robot.ARM_HOME))

@@ -81,6 +81,7 @@ class LimitCounts(NamedTuple):
     accel: int
     yaw_rate: int
     yaw_acc: int
+    protective: int = 0  # the safety layer's protective field capped the forward speed (sim/safety.py)
 
 
 def wheel_speeds_to_body(u_left: float, u_right: float) -> tuple[float, float]:
@@ -142,8 +143,9 @@ class WheelErrors(NamedTuple):
 
 def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float, dt: float,
                   arm_com_x: float, arm_com_x_home: float,
-                  noise: PlatformNoise, wheel_errors: WheelErrors | None = None) -> tuple[SimPlatformState, LimitCounts]:
-    """Advance the platform by dt (s).
+                  noise: PlatformNoise, wheel_errors: WheelErrors | None = None,
+                  v_cap: float = math.inf) -> tuple[SimPlatformState, LimitCounts]:
+    """Advance the platform by dt (s); ``v_cap`` (m/s) caps the forward speed (the protective field).
 
     The wheels follow the commanded speeds within the limits plus the balance drift velocity;
     the ground moves with the wheels times (1 + slip); odometry reports the wheel motion plus
@@ -151,7 +153,9 @@ def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float,
     ``arm_com_x``: the arm's CoM forward of the axle (m, platform frame), now and at home.
     """
     v_target, w_target = command_target(cmd, now)
-    v, omega, counts = limit_body_speeds(state.v, state.omega, v_target, w_target, dt)
+    capped = v_target > v_cap  # ``v_cap``: the safety layer's forward speed limit (sim/safety.py)
+    v, omega, counts = limit_body_speeds(state.v, state.omega, min(v_target, v_cap), w_target, dt)
+    counts = counts._replace(protective=int(capped))
 
     # First-order lag towards the balance displacement; its speed adds to the wheel speed.
     d_goal = drift_target(arm_com_x, arm_com_x_home)

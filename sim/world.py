@@ -18,6 +18,8 @@ from sim import arm as arm_model
 from sim import collisions
 from sim import gripper as gripper_model
 from sim import platform as platform_model
+from sim import safety
+from sim.laser import cast_scan
 
 # The gripper capsule may touch an object whose axis is this close to the tool centre point
 # (horizontally): the object is in the gripper's mouth, being grasped.
@@ -86,6 +88,8 @@ class Counters:
     grasps: int = 0
     releases: int = 0
     mover_waits: int = 0  # mover-steps spent waiting for the robot (MOVER_YIELD_GAP)
+    safety_platform_slowdowns: int = 0  # ticks the protective field capped the base's speed (sim/safety.py)
+    safety_arm_holds: int = 0  # ticks the arm's command was replaced by a hold to keep it off the map
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -125,6 +129,8 @@ class World:
     wheel_errors: platform_model.WheelErrors | None = None  # systematic odometry errors (sim/errors.py)
     gyro_drift: float = 0.0  # rad/s/√s random walk of the gyro bias, drawn from drift_rng
     drift_rng: np.random.Generator | None = None
+    # the independent safety layer (sim/safety.py); off only in tests of the collision model itself
+    safety_layer: bool = True
 
     @classmethod
     def from_scenario(cls, sc: Scenario, rng: np.random.Generator | None = None) -> "World":
@@ -182,7 +188,16 @@ class World:
         # the position), as the platform does with the segway_rmp bridge's.
         if self.arm_cmd is not None and self.t - self.arm_cmd[1] <= robot.BRIDGE_COMMAND_TIMEOUT:
             arm_cmd = self.arm_cmd[0]
-        self.arm, arm_counts = arm_model.step_arm(self.arm, arm_cmd, dt)
+        arm_next, arm_counts = arm_model.step_arm(self.arm, arm_cmd, dt)
+        if self.safety_layer and np.any(arm_cmd):  # the safety layer: never closer to the map than ARM_MARGIN (sim/safety.py)
+            # where the arm would come to rest braking from the next state (its joint deceleration
+            # limits): holding must still stop it clear, so the check looks that far ahead
+            now = self._arm_map_clearance(self.arm.q)
+            then = self._arm_map_clearance(safety.braking_stop(arm_next.q, arm_next.qd))
+            if then < safety.ARM_MARGIN and then < now:
+                self.counters.safety_arm_holds += 1
+                arm_next, arm_counts = arm_model.step_arm(self.arm, np.zeros(kinematics.N_JOINTS), dt)
+        self.arm = arm_next
         c = self.counters
         c.arm_velocity_clips += arm_counts.velocity
         c.arm_accel_clips += arm_counts.acceleration
@@ -197,7 +212,8 @@ class World:
         self.platform, limits = platform_model.step_platform(
             self.platform, self.wheel_cmd, self.t, dt,
             arm_model.arm_com_forward(self.arm.q), self.arm_com_home,
-            platform_model.PlatformNoise.draw(self.rng), self.wheel_errors)
+            platform_model.PlatformNoise.draw(self.rng), self.wheel_errors, v_cap=self._protective_speed_cap(dt) if self.safety_layer else math.inf)
+        c.safety_platform_slowdowns += limits.protective
         c.platform_speed_clips += limits.speed + limits.yaw_rate
         c.platform_accel_clips += limits.accel + limits.yaw_acc
 
@@ -210,6 +226,32 @@ class World:
         if not self.timed_out and self.t >= self.scenario.max_time - 1e-9:
             self.timed_out = True
             self.events.append({"kind": "timeout", "t": self.t})
+
+    def _protective_speed_cap(self, dt: float) -> float:
+        """The safety laser's protective field: the forward speed (m/s) from which the base still
+        stops before what the laser sees (sim/safety.py), from an exact scan of its own."""
+        p = self.platform
+        c, s = math.cos(p.theta), math.sin(p.theta)
+        mx, my, _ = robot.LASER_MOUNT
+        circles = self.scenario.circles()
+        if len(self.scenario.movers):
+            circles = np.vstack([circles, np.column_stack([self.movers(), self.mover_radii()])])
+        angles = safety.protective_angles()
+        ranges = cast_scan(np.array([p.x + c * mx - s * my, p.y + s * mx + c * my]), p.theta, angles,
+                           self.scenario.segments(), circles, robot.LASER_RANGE_MAX)
+        return safety.speed_cap(safety.free_distance_ahead(ranges, angles), dt)
+
+    def _arm_map_clearance(self, q: np.ndarray) -> float:
+        """Least clearance (m) of the arm at joints q to the map: walls, obstacles, floor and the
+        platform body (not the objects, which the gripper is meant to touch)."""
+        p = self.platform
+        frames = arm_model.arm_base_in_world(p.x, p.y, p.theta) @ kinematics.joint_frames(q)
+        points, radii, index = collisions.sample_capsules(arm_model.link_points(frames), arm_model.capsule_radii())
+        walls = np.array([np.stack([w.start, w.end]) for w in self.scenario.walls]).reshape(-1, 2, 2)
+        body = Obstacle("circle", np.array([p.x, p.y]), robot.PLATFORM_BODY_HEIGHT, radius=robot.FOOTPRINT_RADIUS)
+        contact = collisions.arm_contact(points, radii, index, list(arm_model.LINK_NAMES), walls, self.scenario.obstacles,
+                                         np.zeros((0, 2)), np.zeros(0), [], {PLATFORM_BODY: {0}}, ((PLATFORM_BODY, body),))
+        return contact.clearance
 
     def _step_movers(self, dt: float, arm) -> None:
         """Each mover walks on along its path unless that would bring it into the robot."""

@@ -156,9 +156,38 @@ class Progress:
         )
 
 
-def run(args: argparse.Namespace) -> int:
-    scenario_path = (Path(args.scenario) if args.scenario else DEFAULT_SCENARIO).resolve()
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes any non-negative int; one 32-bit word is plenty
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """The command line's values, before anything starts. Raises ValueError with one line."""
+    if args.scenario is not None and not args.scenario.strip():
+        raise ValueError("--scenario '': empty; name a scenario file, or leave --scenario out for the default")
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed {args.seed}: expected an integer in [0, {MAX_SEED}]")
+    if args.max_wall is not None and not (args.max_wall > 0 and args.max_wall < 1e7):
+        raise ValueError(f"--max-wall {args.max_wall}: expected a positive number of seconds")
+    if not 1 <= args.view_port <= 65535:
+        raise ValueError(f"--view-port {args.view_port}: expected a port in [1, 65535]")
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out '': empty; name an output folder")
+
+
+def make_out(out: Path) -> None:
+    """Create the output folder (and its logs/). Raises ValueError with one line."""
     try:
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot create or write there ({exc.strerror or exc})") from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        check_arguments(args)
+        scenario_path = (Path(args.scenario) if args.scenario else DEFAULT_SCENARIO).resolve()
         scenario = load_scenario(scenario_path)
         host, port = _endpoint_port(args.listen)
     except (ScenarioError, ValueError) as exc:
@@ -169,7 +198,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     seed = scenario.seed if args.seed is None else args.seed
     out = Path(args.out) if args.out else ROOT / "runs" / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    (out / "logs").mkdir(parents=True, exist_ok=True)
+    try:
+        make_out(out)
+    except ValueError as exc:
+        print(f"mobman run: {exc}", file=sys.stderr)
+        return 2
     robot = args.robot or os.environ.get("MOBMAN_ROBOT", "mm1")
     mode = "realtime" if args.realtime else "lockstep"
     env = dict(os.environ)

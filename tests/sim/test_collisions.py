@@ -73,6 +73,7 @@ def test_the_platform_driving_into_a_mover_is_a_collision():
     data = base_dict()
     data["movers"] = [{"radius": 0.25, "speed": 0.0, "waypoints": [[2.0, 3.0]]}]
     w = World.from_scenario(build(data))
+    w.safety_layer = False  # the collision model itself (the safety layer would stop short: test_safety.py)
     u = 0.3 / (math.pi * robot.WHEEL_DIAMETER)
     for _ in range(80):
         w.step(Commands(wheels=(u, u)), 0.05)

@@ -78,13 +78,24 @@ def run_lockstep(bus, launch, collector, raw: list[bytes]):
         sub.undeclare()
 
 
+def _without_src(payloads: list[bytes]) -> list[bytes]:
+    from shared import codec
+    out = []
+    for p in payloads:
+        msg = codec.decode(p)
+        assert len(msg.pop("src")) == 32  # a Zenoh session id
+        out.append(codec.encode(msg))
+    return out
+
+
 def test_lockstep_truth_stream_is_byte_identical_across_runs(bus, launch, collector):
     first: list[bytes] = []
     run_lockstep(bus, launch, collector, first)
     second: list[bytes] = []
     run_lockstep(bus, launch, type(collector)(), second)
     assert len(first) == len(second) == TICKS + 1
-    assert first == second
+    # byte for byte but for the header's ``src``, the publishing session's id (shared/authority.py)
+    assert _without_src(first) == _without_src(second)
     # The run really moved: drove, waved the arm and closed the gripper.
     from shared import codec
     last = codec.decode(first[-1])

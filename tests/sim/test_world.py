@@ -176,6 +176,7 @@ def test_between_fingers_needs_the_axis_near_the_tool_point_and_the_fingers_acro
 
 def test_driving_into_the_table_is_a_collision_event_and_flag():
     w = world_of()
+    w.safety_layer = False  # the collision model itself (the safety layer would stop short: test_safety.py)
     assert not w.collision and w.min_platform_clearance > 0
     u = 0.8 / (math.pi * robot.WHEEL_DIAMETER)
     for _ in range(100):
