@@ -142,6 +142,8 @@ class Settings:
             raise SettingsError(f"rate {self.rate} Hz outside [0.1, 2000]")
         if self.lockstep_timeout <= 0:
             raise SettingsError("lockstep timeout must be positive")
+        if not 0 <= self.seed <= 2**32 - 1:  # numpy refuses a negative seed deep inside a step
+            raise SettingsError(f"seed {self.seed}: expected an integer in [0, {2**32 - 1}]")
 
 
 def build_parser(name: str, add_arguments=None, description: str | None = None,
