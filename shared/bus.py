@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from shared import codec, messages
-from shared.authority import UNAUTHORISED, TOKENS_ALL, Authority, token_key
+from shared.authority import TOKENS_ALL, UNAUTHORISED, Authority, token_key
 from shared.exceptions import DecodeError, MessageError, SettingsError
 from shared.transport import Transport, ZenohTransport
 

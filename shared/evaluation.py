@@ -14,9 +14,9 @@ import json
 import math
 import threading
 import time
-from typing import Any
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 

@@ -15,10 +15,9 @@ import numpy as np
 from shared import kinematics, robot
 from shared.scenario import PLACE_TOLERANCE, Obstacle, Scenario
 from sim import arm as arm_model
-from sim import collisions
+from sim import collisions, safety
 from sim import gripper as gripper_model
 from sim import platform as platform_model
-from sim import safety
 from sim.laser import cast_scan
 
 # The gripper capsule may touch an object whose axis is this close to the tool centre point

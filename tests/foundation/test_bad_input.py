@@ -8,10 +8,10 @@ import sys
 import pytest
 
 from shared import cli
+from shared.bus import BusSettings
 from shared.exceptions import SettingsError
 from shared.runtime import Settings
-from shared.bus import BusSettings
-from shared.scenario import MAX_FILE_BYTES, MAX_ITEMS, DEFAULT_SCENARIO, ScenarioError, load_scenario
+from shared.scenario import DEFAULT_SCENARIO, MAX_FILE_BYTES, MAX_ITEMS, ScenarioError, load_scenario
 from tests.conftest import ROOT, free_port
 
 
