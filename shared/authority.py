@@ -64,6 +64,9 @@ RIGHTFUL_PREFIXES: dict[str, tuple[str, ...]] = {
 # The services whose commands move the robot: a conflict on one of them stops it.
 COMMANDERS = (proc.PLATFORM_CONTROL, proc.ARM_CONTROL, proc.COORDINATOR)
 UNAUTHORISED = "unauthorised"
+GRACE_S = 0.5  # s a message from a session without any token waits for that session's token
+MAX_PENDING_PER_SESSION = 256
+MAX_PENDING_SESSIONS = 16
 
 
 def rightful(suffix: str) -> tuple[str, ...] | None:
@@ -102,6 +105,8 @@ class Authority:
         self._claimed: set[str] = set()
         self.unauthorised: Counter[str] = Counter()  # by key
         self.conflicts_seen: Counter[str] = Counter()  # by service: second sessions that declared it
+        self._pending: dict[str, list[tuple[float, tuple]]] = {}  # src -> (arrival, item): see defer
+        self.on_holder: list = []  # callables(zid) run after a session's token arrived (the Bus's release)
 
     def on_token(self, suffix: str, alive: bool) -> None:
         parts = suffix.split("/")
@@ -110,13 +115,17 @@ class Authority:
         service, zid = parts[1], parts[2]
         with self._lock:
             holders = self._holders.setdefault(service, [])
-            if alive and zid not in holders:
+            arrived = alive and zid not in holders
+            if arrived:
                 holders.append(zid)
                 self._claimed.add(service)
                 if len(holders) > 1:
                     self.conflicts_seen[service] += 1
             elif not alive and zid in holders:
                 holders.remove(zid)
+        if arrived:
+            for release in self.on_holder:
+                release(zid)
 
     def holder(self, service: str) -> str | None:
         """The session heard for ``service``: the earliest declared that is still present."""
@@ -138,6 +147,43 @@ class Authority:
             if not any(s in self._claimed for s in services):
                 return not suffix.startswith("cmd/") or bool(services)
             return any(self._holders.get(s) and self._holders[s][0] == src for s in services)
+
+    # -- a newcomer's first messages ------------------------------------------------------------
+    # A session's data may overtake its own token declaration (Zenoh sends express data at once and
+    # declarations on their own priority), so a message from a session that holds no token at all
+    # waits up to GRACE_S for the session's token before it is judged; anything else is judged now.
+    def unknown(self, src: object) -> bool:
+        """``src`` names a session that holds no token we know of."""
+        if not isinstance(src, str) or not src:
+            return False
+        with self._lock:
+            return not any(src in h for h in self._holders.values())
+
+    def defer(self, src: str, item: tuple, now: float) -> bool:
+        """Keep ``item`` (suffix, msg, deliver) until ``src``'s token comes; False when full."""
+        with self._lock:
+            queue = self._pending.get(src)
+            if queue is None:
+                if len(self._pending) >= MAX_PENDING_SESSIONS:
+                    return False
+                queue = self._pending[src] = []
+            if len(queue) >= MAX_PENDING_PER_SESSION:
+                return False
+            queue.append((now, item))
+            return True
+
+    def take_pending(self, now: float, zid: str | None = None) -> tuple[list[tuple], list[tuple]]:
+        """(items of ``zid`` to judge again now that its token came, items past GRACE_S to drop)."""
+        with self._lock:
+            ready = [item for _, item in self._pending.pop(zid, [])] if zid is not None else []
+            expired = []
+            for src in list(self._pending):
+                queue = self._pending[src]
+                expired += [item for t, item in queue if now - t > GRACE_S]
+                queue[:] = [(t, item) for t, item in queue if now - t <= GRACE_S]
+                if not queue:
+                    del self._pending[src]
+            return ready, expired
 
     def count(self, suffix: str) -> None:
         with self._lock:

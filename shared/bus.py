@@ -169,6 +169,7 @@ class Bus:
         self._attachment = name.encode()
         self.zid = ""  # the session's id once open: every published message carries it as ``src``
         self.authority = Authority()
+        self.authority.on_holder.append(self._release)
 
     # -- lifecycle ------------------------------------------------------------
     def open(self) -> "Bus":
@@ -258,19 +259,48 @@ class Bus:
             except (DecodeError, MessageError) as exc:
                 self.drops.drop(exc.reason, str(exc), key_suffix)
                 return
-            if not self.authority.allowed(key_suffix, msg.get("src") if isinstance(msg, dict) else None):
-                self.authority.count(key_suffix)
-                self.drops.drop(UNAUTHORISED, f"src {msg.get('src') if isinstance(msg, dict) else None!r}", key_suffix)
-                return
-            try:
-                callback(key_suffix, msg)
-            except Exception:  # a bug in a callback must not kill the transport's thread
-                log.exception("subscriber callback failed for %s", key_suffix)
-                self.drops.drop("callback_error", "see log", key_suffix)
+            self._judge(key_suffix, msg, callback)
 
         if self._transport is None:
             raise RuntimeError("bus is not open")
         return self._transport.subscribe(self.key(suffix), on_payload)
+
+    # -- authority (shared/authority.py) ---------------------------------------------------------------
+    def _judge(self, suffix: str, msg, callback: MessageCallback) -> None:
+        """Deliver ``msg`` if its session may publish ``suffix``; a newcomer's waits for its token."""
+        src = msg.get("src") if isinstance(msg, dict) else None
+        now = time.monotonic()
+        self._judge_expired(now)
+        if self.authority.allowed(suffix, src):
+            self._deliver(suffix, msg, callback)
+        elif not (self.authority.unknown(src) and self.authority.defer(src, (suffix, msg, callback), now)):
+            self._unauthorised(suffix, src)
+
+    def _release(self, zid: str) -> None:
+        """A session's token arrived: judge the messages it sent before (liveliness thread; store-only callbacks)."""
+        ready, expired = self.authority.take_pending(time.monotonic(), zid)
+        for suffix, msg, callback in ready:
+            if self.authority.allowed(suffix, zid):
+                self._deliver(suffix, msg, callback)
+            else:
+                self._unauthorised(suffix, zid)
+        for suffix, msg, _ in expired:
+            self._unauthorised(suffix, msg.get("src"))
+
+    def _judge_expired(self, now: float) -> None:
+        for suffix, msg, _ in self.authority.take_pending(now)[1]:
+            self._unauthorised(suffix, msg.get("src"))
+
+    def _unauthorised(self, suffix: str, src) -> None:
+        self.authority.count(suffix)
+        self.drops.drop(UNAUTHORISED, f"src {src!r}", suffix)
+
+    def _deliver(self, suffix: str, msg, callback: MessageCallback) -> None:
+        try:
+            callback(suffix, msg)
+        except Exception:  # a bug in a callback must not kill the transport's thread
+            log.exception("subscriber callback failed for %s", suffix)
+            self.drops.drop("callback_error", "see log", suffix)
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]):
         """Subscribe to any key expression (not prefixed), with undecoded Zenoh samples."""

@@ -33,6 +33,11 @@ YAW_RATE_MAX = 1.5  # rad/s
 YAW_ACC_MAX = 3.0  # rad/s^2
 COMMAND_TIMEOUT = 0.4  # s, the RMP holds a command this long, then treats it as zero
 BRIDGE_COMMAND_TIMEOUT = 0.2  # s, the segway_rmp bridge sends zeros once cmd/wheels is this old
+# m/s^2 (and rad/s^2), the RMP's stop when its commander is lost (a stale or missing command):
+# 2.5 times A_MAX, the comfort limit platform control plans with, well within what a balancing
+# RMP200 can brake (about 0.2 g, no wheel slip on a floor with mu > 0.3); the emulator ramps the
+# same. From 0.4 m/s: 0.2 s to notice (BRIDGE_COMMAND_TIMEOUT) + 0.2 s of braking = at rest in 0.4 s.
+EMERGENCY_DECEL = 2.0
 
 # --- SICK LMS291 -------------------------------------------------------------
 LASER_MOUNT = (0.25, 0.0, 0.30)  # x, y, z in the platform frame, facing forward

@@ -34,6 +34,7 @@ class WheelCommand(NamedTuple):
     u_left: float
     u_right: float
     stamp: float
+    lost: bool = False  # no command came (lockstep: the commander missed its tick): stop as when stale
 
 
 class PlatformNoise(NamedTuple):
@@ -106,6 +107,12 @@ def command_target(cmd: WheelCommand | None, now: float) -> tuple[float, float]:
     return wheel_speeds_to_body(cmd.u_left, cmd.u_right)
 
 
+def command_lost(cmd: WheelCommand | None, now: float) -> bool:
+    """The commander is lost: no command ever, none this tick (lockstep), or one older than the
+    time-out. The RMP then stops at robot.EMERGENCY_DECEL."""
+    return cmd is None or cmd.lost or now - cmd.stamp > min(robot.BRIDGE_COMMAND_TIMEOUT, robot.COMMAND_TIMEOUT)
+
+
 def _ramp(current: float, target: float, max_rate: float, dt: float) -> tuple[float, bool]:
     step = max_rate * dt
     if target > current + step:
@@ -116,12 +123,15 @@ def _ramp(current: float, target: float, max_rate: float, dt: float) -> tuple[fl
 
 
 def limit_body_speeds(v: float, omega: float, v_target: float, omega_target: float,
-                      dt: float) -> tuple[float, float, LimitCounts]:
-    """Clip the target to |v| <= V_MAX, |omega| <= YAW_RATE_MAX, then ramp with A_MAX, YAW_ACC_MAX."""
+                      dt: float, emergency: bool = False) -> tuple[float, float, LimitCounts]:
+    """Clip the target to |v| <= V_MAX, |omega| <= YAW_RATE_MAX, then ramp with A_MAX, YAW_ACC_MAX
+    (``emergency``: the commander is lost, brake to zero at robot.EMERGENCY_DECEL)."""
     v_clip = float(np.clip(v_target, -robot.V_MAX, robot.V_MAX))
     w_clip = float(np.clip(omega_target, -robot.YAW_RATE_MAX, robot.YAW_RATE_MAX))
-    v_new, acc_hit = _ramp(v, v_clip, robot.A_MAX, dt)
-    w_new, yacc_hit = _ramp(omega, w_clip, robot.YAW_ACC_MAX, dt)
+    a_max = max(robot.A_MAX, robot.EMERGENCY_DECEL) if emergency else robot.A_MAX
+    yaw_acc = max(robot.YAW_ACC_MAX, robot.EMERGENCY_DECEL) if emergency else robot.YAW_ACC_MAX
+    v_new, acc_hit = _ramp(v, v_clip, a_max, dt)
+    w_new, yacc_hit = _ramp(omega, w_clip, yaw_acc, dt)
     counts = LimitCounts(int(v_clip != v_target), int(acc_hit), int(w_clip != omega_target), int(yacc_hit))
     return v_new, w_new, counts
 
@@ -154,7 +164,8 @@ def step_platform(state: SimPlatformState, cmd: WheelCommand | None, now: float,
     """
     v_target, w_target = command_target(cmd, now)
     capped = v_target > v_cap  # ``v_cap``: the safety layer's forward speed limit (sim/safety.py)
-    v, omega, counts = limit_body_speeds(state.v, state.omega, min(v_target, v_cap), w_target, dt)
+    v, omega, counts = limit_body_speeds(state.v, state.omega, min(v_target, v_cap), w_target, dt,
+                                         emergency=command_lost(cmd, now))
     counts = counts._replace(protective=int(capped))
 
     # First-order lag towards the balance displacement; its speed adds to the wheel speed.

@@ -87,6 +87,7 @@ def commands_from_messages(msgs: dict[str, dict | None], lockstep: bool) -> Comm
         wheels=(wheels["u_left"], wheels["u_right"]) if wheels is not None else ((0.0, 0.0) if lockstep else None),
         qd=np.asarray(arm["qd"], dtype=float) if arm is not None else (np.zeros(7) if lockstep else None),
         close=bool(grip["close"]) if grip is not None else None,
+        wheels_lost=wheels is None and lockstep,
     )
 
 

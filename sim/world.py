@@ -71,6 +71,7 @@ class Commands:
     wheels: tuple[float, float] | None = None
     qd: np.ndarray | None = None
     close: bool | None = None
+    wheels_lost: bool = False  # lockstep: the wheel command of this tick did not come (``wheels`` is zero)
 
 
 @dataclass
@@ -275,7 +276,8 @@ class World:
 
     def _take_commands(self, commands: Commands) -> None:
         if commands.wheels is not None:
-            self.wheel_cmd = platform_model.WheelCommand(float(commands.wheels[0]), float(commands.wheels[1]), self.t)
+            self.wheel_cmd = platform_model.WheelCommand(float(commands.wheels[0]), float(commands.wheels[1]), self.t,
+                                                         lost=commands.wheels_lost)
         if commands.qd is not None:
             self.arm_cmd = (np.asarray(commands.qd, dtype=float).reshape(kinematics.N_JOINTS).copy(), self.t)
         if commands.close is not None:

@@ -48,6 +48,9 @@ def _unreachable_target(route: dict | None) -> np.ndarray | None:
     return np.asarray(route["target"], dtype=float)
 
 
+OUTPUT_MAX_AGE_S = 0.3  # s (realtime): a commander whose output is older is taken for frozen
+
+
 class Coordinator(Service):
     """Upper-level competitive dynamics (Eq. 3-7), task sequencing and the safety supervisor."""
 
@@ -61,8 +64,13 @@ class Coordinator(Service):
         # the route layer's verdict; a tick late (it follows coord/plan), not required: absent
         # with platform control's --route off
         keys.ROUTE: Input(lag=1, required=False),
+        # the commanders' outputs, for their age: a frozen controller keeps its liveliness token
+        # for the whole lease (2 s), its outputs stop at once (lockstep: 3 ticks; realtime: 0.3 s)
+        keys.CMD_WHEELS: Input(lag=1, required=False, max_age=OUTPUT_MAX_AGE_S),
+        keys.CMD_ARM: Input(lag=1, required=False, max_age=OUTPUT_MAX_AGE_S),
     }
     OPTIONAL = (keys.ROUTE,)  # never a reason to stop
+    OUTPUTS = (keys.CMD_WHEELS, keys.CMD_ARM)  # a reason to stop once they have come (not before the first)
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -82,6 +90,7 @@ class Coordinator(Service):
         self.untracked_waits = 0  # times the mission waited for localization to trust its pose again
         self.untracked_ticks = 0
         self.last_plan = None
+        self.outputs_seen: set[str] = set()  # command keys heard at least once (silence is then a fault)
 
     # -- supervisor ------------------------------------------------------------
     def _stop_reason(self, ctx: StepContext) -> str | None:
@@ -91,7 +100,11 @@ class Coordinator(Service):
         second = sorted(s for s in ctx.conflicts if s in authority.COMMANDERS)
         if second:  # two sessions claim one commander: which one drives is not known, so nothing does
             return "second commander: " + ",".join(second)
-        stale = [k for k in ctx.stale() if k not in self.OPTIONAL]
+        self.outputs_seen.update(k for k in self.OUTPUTS if ctx.fresh(k))
+        frozen = [k for k in self.OUTPUTS if k in self.outputs_seen and not ctx.fresh(k)]
+        if frozen:
+            return "commander silent: " + ",".join(frozen)
+        stale = [k for k in ctx.stale() if k not in self.OPTIONAL and k not in self.OUTPUTS]
         if stale:
             return "stale: " + ",".join(stale)
         pose = ctx.inputs[keys.POSE]

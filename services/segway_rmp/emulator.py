@@ -35,7 +35,7 @@ from shared.emulation import ThreadedEmulator, serve_fault_commands
 from shared.slcan import SlcanPtyTransport
 
 CYCLE_S = 0.01  # the RMP sends its burst every 10 ms
-RAMP_DECEL = 2.0  # m/s^2 and rad/s^2 of the ramp to zero after a stale command (emulator choice)
+RAMP_DECEL = robot.EMERGENCY_DECEL  # m/s^2 and rad/s^2 of the ramp to zero after a stale command
 DROPPED_ID = 0x403  # the frame left out of a burst by the ``drop`` fault
 
 

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
+from services.coordinator import grasping
+from services.coordinator import mission as m
+from services.coordinator.mission import Mission, Observation
 from shared import robot
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
-from services.coordinator import grasping, mission as m
-from services.coordinator.mission import Mission, Observation
 
 
 @pytest.fixture(scope="module")

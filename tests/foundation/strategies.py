@@ -33,6 +33,8 @@ def field_strategy(name: str, spec: Field):
         return st.binary(max_size=16)
     if spec.kind == "array":
         lo, hi = _bounded(spec)
+        if spec.limits is not None:  # per-element limits: within the tightest of them
+            lo, hi = max(lo, -min(spec.limits)), min(hi, min(spec.limits))
         n = int(np.prod(spec.shape)) if -1 not in spec.shape else None
         elems = st.floats(lo, hi, allow_nan=False, allow_infinity=False, width=64)
         return st.lists(elems, min_size=n or 0, max_size=n or 400)

@@ -9,7 +9,7 @@ import msgpack
 import pytest
 
 from shared.bus import Bus, BusSettings
-from tests.conftest import Process, client_env, free_port, wait_until
+from tests.conftest import Process, free_port, wait_until
 
 pytestmark = pytest.mark.integration
 

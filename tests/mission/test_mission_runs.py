@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from shared.scenario import DEFAULT_SCENARIO
 from tests.conftest import ROOT, free_port, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

@@ -7,8 +7,8 @@ import pytest
 
 from services.perception.detect import detect_marker, green_mask
 from services.perception.exceptions import GeometryError
-from shared.marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
 from shared.geometry import rot_x, rot_z, transform
+from shared.marker_geometry import marker_centre, pregrasp_tool_pose, projected_marker
 from shared.robot import CAMERA_HEIGHT, CAMERA_WIDTH, camera_in_tool, camera_matrix
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from sim.camera import project_point, render_camera

@@ -57,3 +57,30 @@ def test_the_arm_commanded_into_the_floor_is_held_clear():
     assert w._arm_map_clearance(w.arm.q) >= 0.0
     assert w.counters.safety_arm_holds > 0
     print(f"arm held {w.counters.safety_arm_holds} ticks; map clearance {w._arm_map_clearance(w.arm.q) * 1000:.1f} mm")
+
+
+def _cruise(w: World, v: float, lockstep: bool) -> None:
+    u = v / (math.pi * robot.WHEEL_DIAMETER)
+    while w.platform.v < v - 1e-9:
+        w.step(Commands(wheels=(u, u)), DT)
+    assert w.platform.v == pytest.approx(v)
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_dead_commander_leaves_the_base_at_rest_within_half_a_second(lockstep):
+    """From 0.4 m/s: lockstep, the missing command brakes at once; realtime, after the bridge's 0.2 s
+    time-out. Both at robot.EMERGENCY_DECEL (simulated time, the sim's own state)."""
+    data = base_dict()
+    data["obstacles"] = []  # open floor: the protective field plays no part
+    data["robot"]["start"] = [0.5, 3.0, 0.0]
+    data["objects"], data["tasks"] = [], []
+    w = World.from_scenario(build(data))
+    _cruise(w, 0.4, lockstep)
+    t_dead = w.t
+    while abs(w.platform.v) > 1e-9:
+        w.step(Commands(wheels=(0.0, 0.0), wheels_lost=True) if lockstep else Commands(), DT)
+    stop_s = w.t - t_dead
+    print(f"{'lockstep' if lockstep else 'realtime'}: at rest {stop_s:.2f} s after the commander's last command")
+    assert stop_s <= 0.5
+    assert stop_s == pytest.approx((0.0 if lockstep else robot.BRIDGE_COMMAND_TIMEOUT) + 0.4 / robot.EMERGENCY_DECEL,
+                                   abs=DT + 1e-9)

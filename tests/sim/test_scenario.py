@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from shared.scenario import (DEFAULT_SCENARIO, ScenarioError, load_scenario, reachable_tool_height_band)
+from shared.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, reachable_tool_height_band
 from tests.sim.scenario_helpers import base_dict, build, to_toml
 
 BUNDLED = sorted(DEFAULT_SCENARIO.parent.glob("*.toml"))

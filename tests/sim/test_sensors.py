@@ -12,6 +12,7 @@ from sim import sensors
 from sim.world import Commands, World
 from tests.sim.scenario_helpers import base_dict, build
 
+
 def wire(msg: dict) -> dict:
     """What a subscriber gets: the message through the codec, with a header."""
     return codec.decode(codec.encode({**msg, "stamp": 0.0, "seq": 0, "tick": 0}))
