@@ -150,4 +150,6 @@ def truth_state(world: World) -> dict:
         "objects": {name: pos.tolist() for name, pos in sorted(world.objects.items())},
         "movers": world.movers().tolist(),
         "counters": world.counters.as_dict(),
+        # sim time the last wheel command came (-1: none yet): stop latencies in the sim's own time
+        "wheel_cmd_t": float(world.wheel_cmd.stamp) if world.wheel_cmd is not None and not world.wheel_cmd.lost else -1.0,
     }
