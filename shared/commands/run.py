@@ -12,6 +12,7 @@ Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import os
 import signal
@@ -38,9 +39,16 @@ DEATH_GRACE_S = 5.0  # wall s the run goes on after a service died, so the super
 def _endpoint_port(endpoint: str) -> tuple[str, int]:
     proto, _, addr = endpoint.partition("/")
     host, _, port = addr.rpartition(":")
-    if proto != "tcp" or not port.isdigit():
-        raise ValueError(f"--listen must be tcp/HOST:PORT, got {endpoint!r}")
+    if proto not in ("tcp", "tls") or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--listen must be tcp/HOST:PORT or tls/HOST:PORT, got {endpoint!r}")
     return host.strip("[]"), int(port)
+
+
+def _loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
 
 
 def _port_free(host: str, port: int) -> bool:
@@ -193,6 +201,12 @@ def run(args: argparse.Namespace) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"mobman run: {exc}", file=sys.stderr)
         return 2
+    if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
+        print(f"mobman run: --zenoh-config {args.zenoh_config}: no such file", file=sys.stderr)
+        return 2
+    if not _loopback(host):
+        print(f"mobman run: warning: --listen {args.listen} opens the robot to that network: anyone who reaches it "
+              "may publish; use TLS + access control (--zenoh-config, deploy/zenoh/tls-acl)", file=sys.stderr)
     if not _port_free(host, port):
         print(f"mobman run: {args.listen} is in use (another run?); pick another with --listen", file=sys.stderr)
         return 2
@@ -212,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
     )
     for k in ("ZENOH_LISTEN", "ZENOH_CONFIG", "MOBMAN_SCENARIO"):
         env.pop(k, None)
+    config = [] if args.zenoh_config is None else ["--zenoh-config", str(Path(args.zenoh_config).resolve())]
+    if config:  # the bottom layer of every child's session (TLS, access control); env and options on top
+        env["ZENOH_CONFIG"] = config[1]
 
     procs = Processes(out / "logs", env)
     interrupted = threading.Event()
@@ -226,12 +243,14 @@ def run(args: argparse.Namespace) -> int:
     ended_by = "interrupted"
     wall0 = time.monotonic()
     try:
-        router = procs.start("router", [sys.executable, "-m", "shared.commands.router", "--listen", args.listen, "--robot", robot])
+        router = procs.start("router", [sys.executable, "-m", "shared.commands.router", "--listen", args.listen, "--robot", robot,
+                                        *config])
         _wait_port(host if host not in ("0.0.0.0", "") else "127.0.0.1", port, START_TIMEOUT_S, router)
         print(f"mobman run: scenario {scenario.name} (seed {seed}, {mode}); router on {args.listen}; outputs in {out}", flush=True)
         if args.view:
             viewer = _start_viewer(args, robot, env, out / "logs")
-        with Bus(BusSettings(robot=robot, mode="client", connect=[args.listen]), name="run") as bus:
+        run_bus = BusSettings(robot=robot, mode="client", connect=[args.listen], config_file=config[1] if config else None)
+        with Bus(run_bus, name="run") as bus:
             alive: set[str] = set()
             bus.watch_liveliness(keys.ALIVE_ALL, lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
             recorder.own_authority = bus.authority
@@ -361,6 +380,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", help="run on the wall clock instead of lockstep")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--robot", help="robot name (default mm1, env MOBMAN_ROBOT)")
+    p.add_argument("--zenoh-config", help="zenoh json5 config of the router and every session (TLS, access control); "
+                                          "--listen still names the endpoint (tcp/ or tls/)")
     p.add_argument("--max-wall", type=float, help="give up after this many wall seconds")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--view", action="store_true", help="also serve a live Foxglove view (mobman view) on 127.0.0.1:--view-port")

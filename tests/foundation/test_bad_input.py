@@ -26,7 +26,9 @@ def _bad_values(tmp_path) -> dict[str, list[str]]:
         "negative max-wall": ["--max-wall", "-5"],
         "empty scenario": ["--scenario", ""],
         "missing scenario": ["--scenario", str(tmp_path / "none.toml")],
-        "tcp only": ["--listen", "udp/127.0.0.1:1"],
+        "tcp or tls only": ["--listen", "udp/127.0.0.1:1"],
+        "port out of range": ["--listen", "tcp/127.0.0.1:70000"],
+        "missing zenoh config": ["--zenoh-config", str(tmp_path / "none.json5")],
     }
 
 
@@ -66,3 +68,12 @@ def test_scenario_limits_name_the_limit(tmp_path):
         load_scenario(big)
     with pytest.raises(ScenarioError, match="empty path"):
         load_scenario("")
+
+
+def test_listen_endpoints_and_the_non_loopback_warning():
+    from shared.commands.run import _endpoint_port, _loopback
+
+    assert _endpoint_port("tls/127.0.0.1:7447") == ("127.0.0.1", 7447)
+    assert _endpoint_port("tcp/[::1]:7447") == ("::1", 7447)
+    assert _loopback("127.0.0.1") and _loopback("::1") and _loopback("localhost")
+    assert not _loopback("0.0.0.0") and not _loopback("192.168.1.4")
