@@ -1,4 +1,4 @@
-"""Test 4: under the TLS + access-control example, only the controllers publish on cmd/**.
+"""Test 4: under the TLS + access-control example, each controller publishes only its own cmd/ key.
 
 The router runs in the mobman image with deploy/zenoh/tls-acl/router.json5
 exactly as shipped; certificates are generated for this test by
@@ -116,12 +116,12 @@ def publish_then_mark(bus: Bus, name: str, observer: Observer) -> None:
     time.sleep(0.3)
 
 
-def test_controller_may_publish_commands(acl_router, certs, observer, tmp_path):
+def test_controller_may_publish_its_own_commands_only(acl_router, certs, observer, tmp_path):
     bus = open_bus(client_config(certs, "arm_control", tmp_path, acl_router), acl_router, "arm_control")
     try:
         publish_then_mark(bus, "arm_control", observer)
         wait_until(lambda: observer.has("cmd/arm", "arm_control"), timeout=5, what="arm_control's cmd/arm")
-        assert observer.has("cmd/wheels", "arm_control")
+        assert not observer.has("cmd/wheels", "arm_control")  # platform_control's key (shared/authority.py)
     finally:
         bus.close()
 

@@ -12,8 +12,8 @@ set -euo pipefail
 
 out="${1:-$(cd "$(dirname "$0")" && pwd)/certs}"
 days=30
-clients=(sim localization perception platform_control arm_control coordinator
-         segway_rmp sick_lms kuka_fri monitor)
+clients=(sim localization perception platform_control arm_control coordinator camera schunk_pg70
+         segway_rmp sick_lms kuka_fri monitor operator)
 mkdir -p "$out"
 umask 077
 

@@ -1,0 +1,126 @@
+"""The ACL matrix without Docker: the shipped TLS + access-control router (deploy/zenoh/tls-acl) on
+loopback, every identity's real TLS session publishing on every key and declaring every service's
+liveliness token; the router delivers exactly what shared/acl.py (from the authority table) allows."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from shared import acl, keys
+from shared.authority import token_key
+from shared.bus import Bus, BusSettings
+from tests.conftest import ROOT, Process, free_port, wait_port, wait_until
+
+pytestmark = pytest.mark.integration
+TLS_DIR = ROOT / "deploy" / "zenoh" / "tls-acl"
+ROBOT = "mm1"
+
+
+def _patched(name: str, certs: Path, tmp: Path, identity: str | None = None) -> Path:
+    text = (TLS_DIR / name).read_text().replace('"/tls/ca.pem"', f'"{certs}/ca.pem"')
+    text = text.replace('"/tls/router/', f'"{certs}/router/').replace('"/tls/self/', f'"{certs}/{identity}/')
+    path = tmp / f"{identity or 'router'}-{name}"
+    path.write_text(text)
+    return path
+
+
+def test_the_shipped_router_config_is_the_generated_acl():
+    conf = zenoh.Config.from_file(str(TLS_DIR / "router.json5"))
+    shipped = json.loads(conf.get_json("access_control"))
+
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items() if x is not None}
+        return [clean(x) for x in v] if isinstance(v, list) else v
+    assert clean(shipped) == acl.acl_config()
+
+
+def _tries(identity: str) -> list[str]:
+    """Keys every identity tries: every schema key, its own and another's health, telemetry and params."""
+    other = "sim" if identity != "sim" else "localization"
+    return sorted({*keys.PUBLISHER, keys.health(identity), keys.health(other), f"telemetry/{identity}/x",
+                   f"telemetry/{other}/x", "srv/sim/params", f"srv/{identity}/params/events"})
+
+
+def _allowed(identity: str, key: str) -> bool:
+    from shared.transport import key_matches
+    own = acl.published_by(identity) if identity in acl.SERVICES else []
+    if identity == acl.OPERATOR and key_matches("srv/*/params", key):
+        return True
+    return any(key_matches(expr, key) for expr in own)
+
+
+def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tmp_path):
+    certs = tmp_path / "certs"
+    subprocess.run([str(TLS_DIR / "gen-certs.sh"), str(certs)], check=True, capture_output=True)
+    port = free_port()
+    router = Process([sys.executable, "-m", "shared.commands.router", "--zenoh-config",
+                      str(_patched("router.json5", certs, tmp_path)), "--listen", f"tls/127.0.0.1:{port}", "--robot", ROBOT],
+                     {"PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"}, tmp_path / "router.log")
+    buses: dict[str, Bus] = {}
+    seen: set[tuple[str, str]] = set()
+    tokens: set[tuple[str, str]] = set()
+    lock = threading.Lock()
+    observer = None
+    try:
+        wait_port(port, timeout=60)
+
+        def open_bus(identity: str) -> Bus:
+            settings = BusSettings(robot=ROBOT, mode="client", connect=[f"tls/localhost:{port}"],
+                                   config_file=str(_patched("client.json5", certs, tmp_path, identity)))
+            return Bus(settings, name=identity).open()
+
+        observer = open_bus(acl.MONITOR)
+        prefix = f"mobman/{ROBOT}/"
+
+        def on_sample(s):
+            with lock:
+                seen.add((str(s.key_expr)[len(prefix):], s.attachment.to_bytes().decode()))
+
+        observer.subscribe_raw(prefix + "**", on_sample)
+        observer.watch_liveliness("alive/*/*", lambda suffix, up: up and tokens.add(tuple(suffix.split("/")[1:])))
+        time.sleep(0.5)
+        for identity in acl.IDENTITIES:
+            buses[identity] = open_bus(identity)
+            for service in (*acl.SERVICES[:3], identity):  # its own token and three others'
+                try:
+                    buses[identity].declare_token(token_key(service, buses[identity].zid))
+                except zenoh.ZError:
+                    pass
+        expected = {(k, i) for i in acl.IDENTITIES for k in _tries(i) if _allowed(i, k)}
+
+        def publish_all():
+            for identity, bus in buses.items():
+                for key in _tries(identity):
+                    bus.publish(key, {"probe": 1.0}, check=False)
+            with lock:
+                return expected <= seen
+        wait_until(publish_all, timeout=60, interval=0.2, what="every allowed publication delivered")
+        time.sleep(1.0)  # what is refused has had as long as what is allowed
+        publish_all()
+        time.sleep(0.5)
+        with lock:
+            delivered, announced = set(seen), set(tokens)
+        refused = {(k, i) for i in acl.IDENTITIES for k in _tries(i)} - expected
+        assert not (delivered & refused), sorted(delivered & refused)
+        zid_of = {bus.zid: identity for identity, bus in buses.items()}
+        wrong = [(svc, zid_of[z]) for svc, z in announced if z in zid_of and zid_of[z] != svc]
+        assert not wrong, wrong
+        assert all((i, buses[i].zid) in announced for i in acl.SERVICES)
+        print(f"ACL matrix: {len(acl.IDENTITIES)} identities x {len(_tries('sim'))} keys: "
+              f"{len(expected)} publications allowed and delivered, {len(refused)} refused; "
+              f"no identity's token for another service delivered")
+    finally:
+        for bus in buses.values():
+            bus.close()
+        if observer is not None:
+            observer.close()
+        router.stop()
