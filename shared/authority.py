@@ -17,11 +17,13 @@ service, but only the access control (deploy/zenoh/tls-acl: each identity may de
 only its own ``alive/<service>/**`` and publish only its own keys) makes it unforgeable.
 
 Policy, for one key:
-* no rightful publisher (``health/``? no: see ``rightful``; free keys, ``srv/``): accepted;
+* no rightful publisher (``rightful`` is None: ``srv/``, free keys): accepted;
 * none of its rightful services has ever held a token ("unclaimed": a standalone
   service driven by a test or a tool): accepted;
 * otherwise accepted only from the session holding the service's token: the first
-  session that declared it, while its token lasts. A second session declaring the same
+  session that declared it, while its token lasts (and GRACE_S after: its last messages may
+  arrive after its token went; a newcomer's first ones before its token came, so a message
+  from a session holding no token at all waits GRACE_S for it before it is judged). A second session declaring the same
   service is a *conflict*: counted, never heard, and reported (the coordinator's
   supervisor stops the robot when a commander is in conflict). Once a claimed service
   has no holder (it died), its keys are heard from nobody.
@@ -30,6 +32,7 @@ Policy, for one key:
 from __future__ import annotations
 
 import threading
+import time
 from collections import Counter
 
 from shared import keys
@@ -106,6 +109,7 @@ class Authority:
         self.unauthorised: Counter[str] = Counter()  # by key
         self.conflicts_seen: Counter[str] = Counter()  # by service: second sessions that declared it
         self._pending: dict[str, list[tuple[float, tuple]]] = {}  # src -> (arrival, item): see defer
+        self._departed: dict[str, tuple[str, float]] = {}  # zid -> (service, when its token went): GRACE_S more
         self.on_holder: list = []  # callables(zid) run after a session's token arrived (the Bus's release)
 
     def on_token(self, suffix: str, alive: bool) -> None:
@@ -122,6 +126,8 @@ class Authority:
                 if len(holders) > 1:
                     self.conflicts_seen[service] += 1
             elif not alive and zid in holders:
+                if holders[0] == zid:  # its last messages may still be on their way (it closed, or died)
+                    self._departed[zid] = (service, time.monotonic())
                 holders.remove(zid)
         if arrived:
             for release in self.on_holder:
@@ -146,7 +152,10 @@ class Authority:
         with self._lock:
             if not any(s in self._claimed for s in services):
                 return not suffix.startswith("cmd/") or bool(services)
-            return any(self._holders.get(s) and self._holders[s][0] == src for s in services)
+            if any(self._holders.get(s) and self._holders[s][0] == src for s in services):
+                return True
+            gone = self._departed.get(src) if isinstance(src, str) else None
+            return gone is not None and gone[0] in services and time.monotonic() - gone[1] <= GRACE_S
 
     # -- a newcomer's first messages ------------------------------------------------------------
     # A session's data may overtake its own token declaration (Zenoh sends express data at once and

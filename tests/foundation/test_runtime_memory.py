@@ -149,3 +149,27 @@ def test_outputs_and_drops_go_through_the_bus_checks(hub, running):
         wait_until(lambda: seen, 5, what="the echo's output")
     assert seen[0]["tick"] == 0 and keys.ODOM in seen[0]["fresh"]
     assert _node.bus.drops.snapshot().get("wrong_type", 0) + _node.bus.drops.snapshot().get("undecodable", 0) == 1
+
+
+def _tick(sim: Bus, tick: int) -> None:
+    sim.publish(keys.ODOM, odom(), stamp=tick * 0.05, tick=tick)
+    sim.publish(keys.CLOCK, {"tick": tick, "dt": 0.05, "mode": "lockstep"}, stamp=tick * 0.05, tick=tick)
+
+
+def test_a_backwards_clock_resets_a_service_only_when_the_simulator_restarted(hub, running):
+    service, node = running
+    with bus_on(hub, "sim") as sim:
+        sim.declare_authority("sim")
+        for tick in range(3):
+            _tick(sim, tick)
+            wait_until(lambda t=tick: len(service.contexts) == t + 1, 5, what=f"step of tick {tick}")
+        # one message going back, from the very session that ticks: not a restart
+        sim.publish(keys.CLOCK, {"tick": 0, "dt": 0.05, "mode": "lockstep"}, stamp=0.0, tick=0)
+        _tick(sim, 3)
+        wait_until(lambda: len(service.contexts) == 4, 5, what="tick 3")
+        assert node.health.counters["clock_not_forward"] == 1
+    with bus_on(hub, "sim") as restarted:  # a new session: the simulator really restarted
+        restarted.declare_authority("sim")
+        _tick(restarted, 0)
+        wait_until(lambda: len(service.contexts) == 5, 5, what="tick 0 of the new simulator")
+    assert [c.tick for c in service.contexts] == [0, 1, 2, 3, 0]
