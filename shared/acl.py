@@ -51,11 +51,13 @@ def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[s
 def acl_config() -> dict:
     """The router's ``access_control`` section."""
     rules = [
-        _rule("observe", ["ingress"], ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+        # both ways: the router also tells each client of the others' subscribers (so its publishers route)
+        _rule("observe", ["ingress", "egress"], ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
               ["mobman/**", "@/**"]),
         _rule("query-state", ["ingress"], ["query"], [f"{ROBOT}/srv/*/state", "@/**"]),
         # the router hands every accepted sample, token, query and reply on to whom it concerns
-        _rule("deliver", ["egress"], ["put", "delete", "liveliness_token", "query", "reply"], ["mobman/**", "@/**"]),
+        _rule("deliver", ["egress"], ["put", "delete", "liveliness_token", "query", "reply", "declare_queryable"],
+              ["mobman/**", "@/**"]),
         _rule("set-params", ["ingress"], ["put", "query"], [f"{ROBOT}/srv/*/params"]),
         _rule("monitor-token", ["ingress"], ["liveliness_token"], [f"{ROBOT}/alive/{MONITOR}", f"{ROBOT}/alive/{MONITOR}/**",
                                                                     f"{ROBOT}/alive/{OPERATOR}", f"{ROBOT}/alive/{OPERATOR}/**"]),

@@ -103,7 +103,11 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
                     bus.publish(key, {"probe": 1.0}, check=False)
             with lock:
                 return expected <= seen
-        wait_until(publish_all, timeout=60, interval=0.2, what="every allowed publication delivered")
+        try:
+            wait_until(publish_all, timeout=60, interval=0.2, what="every allowed publication delivered")
+        except AssertionError:
+            with lock:
+                raise AssertionError(f"never delivered: {sorted(expected - seen)}") from None
         time.sleep(1.0)  # what is refused has had as long as what is allowed
         publish_all()
         time.sleep(0.5)
