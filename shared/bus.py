@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from shared import codec, messages
+from shared.authority import TOKENS_ALL, UNAUTHORISED, Authority, token_key
 from shared.exceptions import DecodeError, MessageError, SettingsError
 from shared.transport import Transport, ZenohTransport
 
@@ -166,12 +167,18 @@ class Bus:
         self._seq: Counter[str] = Counter()
         self._pub_lock = threading.Lock()
         self._attachment = name.encode()
+        self.zid = ""  # the session's id once open: every published message carries it as ``src``
+        self.authority = Authority()
+        self.authority.on_holder.append(self._release)
 
     # -- lifecycle ------------------------------------------------------------
     def open(self) -> "Bus":
         if self._transport is None:
             self._transport = ZenohTransport(self.settings.zenoh_config())
         self._transport.open()
+        self.zid = self._transport.zid()
+        # who holds which service: every subscriber of a key with a rightful publisher asks (shared/authority.py)
+        self._transport.watch_tokens(self.key(TOKENS_ALL), lambda key, alive: self.authority.on_token(self.suffix(key), alive))
         return self
 
     def close(self) -> None:
@@ -221,6 +228,7 @@ class Bus:
         out.setdefault("stamp", time.time() if stamp is None else stamp)
         out.setdefault("tick", tick)
         out["seq"] = self.next_seq(suffix)
+        out["src"] = self.zid
         payload = codec.encode(out)
         if check:
             messages.validate(suffix, codec.decode(payload))
@@ -251,15 +259,48 @@ class Bus:
             except (DecodeError, MessageError) as exc:
                 self.drops.drop(exc.reason, str(exc), key_suffix)
                 return
-            try:
-                callback(key_suffix, msg)
-            except Exception:  # a bug in a callback must not kill the transport's thread
-                log.exception("subscriber callback failed for %s", key_suffix)
-                self.drops.drop("callback_error", "see log", key_suffix)
+            self._judge(key_suffix, msg, callback)
 
         if self._transport is None:
             raise RuntimeError("bus is not open")
         return self._transport.subscribe(self.key(suffix), on_payload)
+
+    # -- authority (shared/authority.py) ---------------------------------------------------------------
+    def _judge(self, suffix: str, msg, callback: MessageCallback) -> None:
+        """Deliver ``msg`` if its session may publish ``suffix``; a newcomer's waits for its token."""
+        src = msg.get("src") if isinstance(msg, dict) else None
+        now = time.monotonic()
+        self._judge_expired(now)
+        if self.authority.allowed(suffix, src):
+            self._deliver(suffix, msg, callback)
+        elif not (self.authority.unknown(src) and self.authority.defer(src, (suffix, msg, callback), now)):
+            self._unauthorised(suffix, src)
+
+    def _release(self, zid: str) -> None:
+        """A session's token arrived: judge the messages it sent before (liveliness thread; store-only callbacks)."""
+        ready, expired = self.authority.take_pending(time.monotonic(), zid)
+        for suffix, msg, callback in ready:
+            if self.authority.allowed(suffix, zid):
+                self._deliver(suffix, msg, callback)
+            else:
+                self._unauthorised(suffix, zid)
+        for suffix, msg, _ in expired:
+            self._unauthorised(suffix, msg.get("src"))
+
+    def _judge_expired(self, now: float) -> None:
+        for suffix, msg, _ in self.authority.take_pending(now)[1]:
+            self._unauthorised(suffix, msg.get("src"))
+
+    def _unauthorised(self, suffix: str, src) -> None:
+        self.authority.count(suffix)
+        self.drops.drop(UNAUTHORISED, f"src {src!r}", suffix)
+
+    def _deliver(self, suffix: str, msg, callback: MessageCallback) -> None:
+        try:
+            callback(suffix, msg)
+        except Exception:  # a bug in a callback must not kill the transport's thread
+            log.exception("subscriber callback failed for %s", suffix)
+            self.drops.drop("callback_error", "see log", suffix)
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]):
         """Subscribe to any key expression (not prefixed), with undecoded Zenoh samples."""
@@ -272,6 +313,10 @@ class Bus:
         if self._transport is None:
             raise RuntimeError("bus is not open")
         return self._transport.declare_token(self.key(suffix))
+
+    def declare_authority(self, service: str):
+        """Declare that this session holds ``service``: ``alive/<service>/<zid>`` (shared/authority.py)."""
+        return self.declare_token(token_key(service, self.zid))
 
     def watch_liveliness(self, suffix_expr: str, on_change: Callable[[str, bool], None]):
         """Call ``on_change(suffix, alive)`` for every token matching, including those already present."""

@@ -16,6 +16,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -65,7 +66,11 @@ class RunRecorder:
     # every applied run-time parameter change (srv/<service>/params/events)
     param_changes: list[dict] = field(default_factory=list)
 
-    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE, keys.CMD_ARM, keys.health("sim"), keys.SRV_PARAM_EVENTS_ALL)
+    # every service's health: the sim's figures, and each one's authority verdicts (unauthorised drops)
+    health: dict[str, dict] = field(default_factory=dict)
+    own_authority: Any = None  # the recorder's own Bus authority (shared/authority.py), set by whoever subscribes
+
+    KEYS = tuple(SOURCES) + (keys.TRUTH_EVENTS, keys.ROUTE, keys.CMD_ARM, "health/*", keys.SRV_PARAM_EVENTS_ALL)
 
     def on_message(self, key: str, msg: dict) -> None:
         """Bus callback: store only (it runs on a zenoh thread)."""
@@ -78,8 +83,10 @@ class RunRecorder:
             if key == keys.ROUTE:
                 self._on_route(msg)
                 return
-            if key == keys.health("sim"):
-                self.sim_health = msg
+            if key.startswith("health/"):
+                self.health[key.split("/", 1)[1]] = msg
+                if key == keys.health("sim"):
+                    self.sim_health = msg
                 return
             if key.startswith("srv/"):
                 self.param_changes.append({k: msg.get(k) for k in ("service", "who", "tick", "requested_tick", "changes",
@@ -239,6 +246,10 @@ class RunRecorder:
             },
             "route": self._route_metrics(),
             "param_changes": sorted(self.param_changes, key=lambda e: (e.get("tick") or 0, e.get("service") or "")),
+            "authority": self._authority_metrics(),
+            # the simulator's independent safety layer (sim/safety.py): ticks it overrode the commander
+            "safety": {"platform_slowdowns": int(counters.get("safety_platform_slowdowns", 0)),
+                       "arm_holds": int(counters.get("safety_arm_holds", 0))},
             "limits": {
                 "max_joint_velocity_ratio": round(self.max_qd_ratio, 4),
                 "max_commanded_joint_velocity_ratio": round(self.max_cmd_qd_ratio, 4),
@@ -247,6 +258,22 @@ class RunRecorder:
                 "sim_counters": counters,
             },
         }
+
+    def _authority_metrics(self) -> dict:
+        """Messages dropped because their session does not hold the key's rightful service, per
+        consumer (its last health report; ``run``: the recorder itself), and second sessions that
+        declared a service (docs/architecture.md, "Who may publish what")."""
+        with self._lock:
+            reports = {name: h.get("authority") or {} for name, h in self.health.items()}
+        if self.own_authority is not None:
+            reports["run"] = self.own_authority.snapshot()
+        unauthorised = {name: dict(r.get("unauthorised", {})) for name, r in reports.items() if r.get("unauthorised")}
+        conflicts: dict[str, int] = {}
+        for r in reports.values():
+            for service, n in (r.get("conflicts") or {}).items():
+                conflicts[service] = max(conflicts.get(service, 0), int(n))
+        return {"unauthorised_total": int(sum(sum(v.values()) for v in unauthorised.values())),
+                "unauthorised": unauthorised, "second_sessions": conflicts}
 
     def _route_metrics(self) -> dict | None:
         """The route layer's figures (None with ``--route off``: no plan/route was heard)."""

@@ -144,6 +144,8 @@ class Settings:
             raise SettingsError(f"rate {self.rate} Hz outside [0.1, 2000]")
         if self.lockstep_timeout <= 0:
             raise SettingsError("lockstep timeout must be positive")
+        if not 0 <= self.seed <= 2**32 - 1:  # numpy refuses a negative seed deep inside a step
+            raise SettingsError(f"seed {self.seed}: expected an integer in [0, {2**32 - 1}]")
 
 
 def build_parser(name: str, add_arguments=None, description: str | None = None,
@@ -240,6 +242,7 @@ class Node:
         """Declare ``alive/<name>``. Do it once subscriptions are in place, so that
         whoever sees the token can rely on the node hearing it."""
         if self._token is None:
+            self.bus.declare_authority(self.name)  # first: whoever sees alive/<name> can hear the session
             self._token = self.bus.declare_token(keys.alive(self.name))
 
     def __enter__(self) -> "Node":
@@ -268,6 +271,7 @@ class Node:
     def health_report(self) -> dict:
         report = {"service": self.name, "time_mode": self.settings.time_mode, **self.health.snapshot()}
         report["drops"] = self.bus.drops.snapshot()
+        report["authority"] = self.bus.authority.snapshot()
         if self._health_extra is not None:
             try:
                 report.update(self._health_extra())
@@ -423,6 +427,8 @@ class StepContext:
     fresh_keys: frozenset[str]
     alive: frozenset[str]
     rng: np.random.Generator
+    # services held by more than one session (shared/authority.py): a second commander
+    conflicts: frozenset[str] = frozenset()
 
     def fresh(self, key: str) -> bool:
         return key in self.fresh_keys
@@ -476,8 +482,12 @@ class ServiceRunner:
     def _on_clock(self, _key: str, msg: dict) -> None:
         now = time.monotonic()
         with self.inbox.cv:
-            if self._last_clock is not None and msg["tick"] < self._last_clock["tick"]:
-                self._reset_ticks()  # the simulator restarted
+            if self._last_clock is not None and msg["tick"] <= self._last_clock["tick"]:
+                if msg.get("src") == self._last_clock.get("src"):
+                    # the same clock going back (or repeating) is not a restart: one message never resets a service
+                    self.node.health.count("clock_not_forward")
+                    return
+                self._reset_ticks()  # another session's clock: the simulator really restarted
             self._last_clock = msg
             self._last_clock_at = now
             if self.mode == "lockstep":
@@ -521,7 +531,8 @@ class ServiceRunner:
             inputs[key] = msg
         for key, spec in self.service.inputs.items():
             inbox.forget_before(key, tick - spec.lag - 4)
-        return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(inbox.alive), self.rng)
+        return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(inbox.alive), self.rng,
+                           self.node.bus.authority.conflicts())
 
     def _next_lockstep(self, timeout: float) -> StepContext | None:
         cv = self.inbox.cv
@@ -565,7 +576,8 @@ class ServiceRunner:
             else:
                 tick, stamp = None, time.time()
             alive = frozenset(inbox.alive)
-        return StepContext(tick, stamp, self.period, "realtime", inputs, frozenset(fresh), alive, self.rng)
+        return StepContext(tick, stamp, self.period, "realtime", inputs, frozenset(fresh), alive, self.rng,
+                           self.node.bus.authority.conflicts())
 
     # the loop ------------------------------------------------------------------
     def _run_step(self, ctx: StepContext) -> None:

@@ -12,6 +12,7 @@ Key expressions follow Zenoh: ``*`` matches one chunk, ``**`` any number.
 from __future__ import annotations
 
 import threading
+import uuid
 from collections.abc import Callable
 from typing import Protocol
 
@@ -41,6 +42,7 @@ class Transport(Protocol):
     def declare_queryable(self, key: str, handler: QueryHandler) -> object: ...
 
     def query(self, key_expr: str, payload: bytes, timeout: float, attachment: bytes) -> list[bytes]: ...
+    def zid(self) -> str: ...
 
 
 def key_matches(key_expr: str, key: str) -> bool:
@@ -77,6 +79,10 @@ class ZenohTransport:
 
     def open(self) -> None:
         self._session = zenoh.open(self._config)
+
+    def zid(self) -> str:
+        """The session's Zenoh id (hex): what the authority tokens and the ``src`` header name."""
+        return str(self.session.zid())
 
     def close(self) -> None:
         if self._session is None:
@@ -239,6 +245,10 @@ class MemoryTransport:
         self._tokens: list[str] = []
         self._queryables: list = []
         self._open = False
+        self._zid = uuid.uuid4().hex  # a session id, as Zenoh's
+
+    def zid(self) -> str:
+        return self._zid
 
     def open(self) -> None:
         self._open = True

@@ -87,6 +87,7 @@ def commands_from_messages(msgs: dict[str, dict | None], lockstep: bool) -> Comm
         wheels=(wheels["u_left"], wheels["u_right"]) if wheels is not None else ((0.0, 0.0) if lockstep else None),
         qd=np.asarray(arm["qd"], dtype=float) if arm is not None else (np.zeros(7) if lockstep else None),
         close=bool(grip["close"]) if grip is not None else None,
+        wheels_lost=wheels is None and lockstep,
     )
 
 
@@ -165,6 +166,15 @@ class Simulator(Process):
             for k in keys.COMMANDS:
                 inbox.forget_before(k, tick + 1)
             return got
+
+    def on_command(self, key: str, msg: dict) -> None:
+        """A command (already heard by the authority check): in lockstep only for the tick being
+        stepped or before it; one stamped for a tick not yet published is dropped, counted."""
+        tick = msg.get("tick")
+        if self.settings.time_mode == "lockstep" and tick is not None and tick > self.world.tick:
+            self.node.bus.drops.drop("future_tick", f"tick {tick} > {self.world.tick}", key)
+            return
+        self.inbox.on_message(key, msg)
 
     def take_latest(self) -> dict[str, dict | None]:
         """Commands that came since the last call (realtime)."""
@@ -252,7 +262,7 @@ class Simulator(Process):
     def activate(self, node: Node) -> None:
         self.node = node
         for key in keys.COMMANDS:
-            node.bus.subscribe(key, self.inbox.on_message)
+            node.bus.subscribe(key, self.on_command)
         node.bus.watch_liveliness(keys.ALIVE_ALL, self.inbox.on_alive)
         self.service_interface().declare(node.bus)
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from services.coordinator import params as run_params
 from services.coordinator.mission import Mission, Observation
-from shared import keys, processes, robot
+from shared import authority, keys, processes, robot
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.params import TopLevelParams
 from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, toplevel_competition
@@ -50,6 +50,9 @@ def _unreachable_target(route: dict | None) -> np.ndarray | None:
     return np.asarray(route["target"], dtype=float)
 
 
+OUTPUT_MAX_AGE_S = 0.3  # s (realtime): a commander whose output is older is taken for frozen
+
+
 class Coordinator(Service):
     """Upper-level competitive dynamics (Eq. 3-7), task sequencing and the safety supervisor."""
 
@@ -63,8 +66,13 @@ class Coordinator(Service):
         # the route layer's verdict; a tick late (it follows coord/plan), not required: absent
         # with platform control's --route off
         keys.ROUTE: Input(lag=1, required=False),
+        # the commanders' outputs, for their age: a frozen controller keeps its liveliness token
+        # for the whole lease (2 s), its outputs stop at once (lockstep: 3 ticks; realtime: 0.3 s)
+        keys.CMD_WHEELS: Input(lag=1, required=False, max_age=OUTPUT_MAX_AGE_S),
+        keys.CMD_ARM: Input(lag=1, required=False, max_age=OUTPUT_MAX_AGE_S),
     }
     OPTIONAL = (keys.ROUTE,)  # never a reason to stop
+    OUTPUTS = (keys.CMD_WHEELS, keys.CMD_ARM)  # a reason to stop once they have come (not before the first)
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -89,13 +97,21 @@ class Coordinator(Service):
         # misses none; a tuple replaced whole, as the Zenoh thread reads it while the loop appends
         self.phase_changes: tuple[dict, ...] = ()
         self.phase_seq = 0
+        self.outputs_seen: set[str] = set()  # command keys heard at least once (silence is then a fault)
 
     # -- supervisor ------------------------------------------------------------
     def _stop_reason(self, ctx: StepContext) -> str | None:
         missing = [s for s in self.watched if s not in ctx.alive]
         if missing:
             return "not alive: " + ",".join(missing)
-        stale = [k for k in ctx.stale() if k not in self.OPTIONAL]
+        second = sorted(s for s in ctx.conflicts if s in authority.COMMANDERS)
+        if second:  # two sessions claim one commander: which one drives is not known, so nothing does
+            return "second commander: " + ",".join(second)
+        self.outputs_seen.update(k for k in self.OUTPUTS if ctx.fresh(k))
+        frozen = [k for k in self.OUTPUTS if k in self.outputs_seen and not ctx.fresh(k)]
+        if frozen:
+            return "commander silent: " + ",".join(frozen)
+        stale = [k for k in ctx.stale() if k not in self.OPTIONAL and k not in self.OUTPUTS]
         if stale:
             return "stale: " + ",".join(stale)
         pose = ctx.inputs[keys.POSE]
