@@ -701,6 +701,17 @@ class DeviceBridge(Process):
 
     def activate(self, node: Node) -> None:
         self.node = node
+        # srv/<bridge>/state answers the device's own figures; a bridge has no run-time parameters
+        # (its device settings, a port or a baud rate, are fixed for the life of the connection)
+        self.service_interface().declare(node.bus)
+
+    def state_message(self) -> dict:
+        """The device line and its health figures (on a Zenoh thread: a copy, never a crash)."""
+        try:
+            figures = dict(self.device.health()) if self.device is not None else {}
+        except RuntimeError as exc:  # the device thread changed its counters mid-copy
+            figures = {"error": str(exc)}
+        return {"device": self.describe(), **figures}
 
     def publish_reading(self, key: str, msg: dict, rejected: str) -> None:
         """Publish a device reading; one beyond its schema is counted as ``<rejected>_<reason>``, never a crash.

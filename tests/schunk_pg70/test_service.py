@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from shared import robot
+from shared import param_client, robot
 from shared.scenario import DEFAULT_SCENARIO, load_scenario
 from tests.conftest import wait_until
 from tests.sick_lms.emulator_process import EmulatorProcess
@@ -25,6 +25,12 @@ def test_reference_grasp_release_error_and_silence_over_zenoh(bus, launch, colle
         wait_until(lambda: alive.get("schunk_pg70") is True, 30, what="alive/schunk_pg70")
         wait_until(lambda: health.get("referenced") == 1 and health.get("moving") == 0, 20, what="referenced")
         assert collector.last("sensor/gripper")["opening"] == pytest.approx(robot.GRIPPER_MAX_OPENING, abs=1e-4)
+        # the bridge's run-time interface: its device state; no run-time parameters (settings are start-up only)
+        reply = param_client.state(bus, "schunk_pg70")
+        assert reply["state"]["referenced"] == 1 and reply["state"]["device"].startswith("PG70 module")
+        assert param_client.list_params(bus, "schunk_pg70")[0]["params"] == []
+        with pytest.raises(param_client.ServiceQueryError, match="no parameters"):
+            param_client.set_params(bus, "schunk_pg70", {"frame_timeout": 1.0})
         plan = {"phase": "grasp", "task": 0, "platform_target": None, "tool_target": None, "visual_servo": False}
 
         def command(close: bool, until, what: str) -> None:
