@@ -82,12 +82,16 @@ class PoseHistory:
         self._stamps.clear()
         self._poses.clear()
 
+    def latest(self) -> np.ndarray | None:
+        """The newest pose, or None before the first."""
+        return self._poses[-1] if self._poses else None
+
     def at(self, stamp: float) -> np.ndarray | None:
         if not self._stamps or not math.isfinite(stamp) or stamp < self._stamps[0]:
             return None
         if stamp >= self._stamps[-1]:
             return self._poses[-1]
-        stamps = list(self._stamps)
+        stamps = self._stamps
         i = bisect.bisect_right(stamps, stamp)  # stamps[i-1] <= stamp < stamps[i]
         t0, t1 = stamps[i - 1], stamps[i]
         a = (stamp - t0) / (t1 - t0)

@@ -60,23 +60,24 @@ def held_point(scenario, gripper: dict | None) -> np.ndarray | None:
     return np.array([robot.marker_height(obj.height) - obj.radius, 0.0, 0.0, obj.radius])
 
 
-def servo_twist_now(marker: dict, history: PoseHistory, q: np.ndarray | None) -> np.ndarray | None:
+def servo_twist_now(marker: dict, history: PoseHistory) -> np.ndarray | None:
     """The visual-servo twist toward the goal the marker's frame saw, from the tool pose now.
 
     Perception's ``twist`` assumes the tool is where it was when the frame was taken; by the time
     it arrives the tool has moved (one tick in lockstep, up to seconds through a real camera on a
     loaded machine), and applying it anyway overshoots. With the frame's stamp and offset, the goal
-    is fixed where the frame saw it (shared/visual_servo.py). None: the frame is older than the
-    pose history (it must not be used). A message without the offset (an older perception) gives
-    its twist unchanged.
+    is fixed where the frame saw it (shared/visual_servo.py). The tool now is the history's newest
+    reading (this tick's, recorded before). None: the frame is older than the pose history, or there
+    is no reading yet (it must not be used). A message without the offset (an older perception)
+    gives its twist unchanged.
     """
     offset, gains, stamp = marker.get("offset"), marker.get("gains"), marker.get("frame_stamp")
-    if offset is None or gains is None or stamp is None or q is None or marker.get("max_speed") is None:
+    if offset is None or gains is None or stamp is None or marker.get("max_speed") is None:
         return np.asarray(marker["twist"], dtype=float)
-    T_frame = history.at(float(stamp))
-    if T_frame is None:
+    T_frame, T_now = history.at(float(stamp)), history.latest()
+    if T_frame is None or T_now is None:
         return None
-    offset_now = compensated_offset(np.asarray(offset, dtype=float), T_frame, kinematics.tool_pose(q))
+    offset_now = compensated_offset(np.asarray(offset, dtype=float), T_frame, T_now)
     twist, _ = servo_law(offset_now, np.asarray(gains, dtype=float), float(marker["max_speed"]))
     return twist
 
@@ -93,10 +94,9 @@ def arm_inputs(ctx: StepContext, scenario=None, history: PoseHistory | None = No
     marker = ctx.inputs.get(keys.MARKER)
     plan_fresh = plan is not None and ctx.fresh(keys.PLAN)
     marker_fresh = marker is not None and ctx.fresh(keys.MARKER)
-    q = None if joints is None else np.asarray(joints["q"], dtype=float)
     twist = None
     if marker_fresh:
-        twist = np.asarray(marker["twist"], dtype=float) if history is None else servo_twist_now(marker, history, q)
+        twist = np.asarray(marker["twist"], dtype=float) if history is None else servo_twist_now(marker, history)
     return ArmInputs(
         dt=float(ctx.dt),
         q=None if joints is None else np.asarray(joints["q"], dtype=float),

@@ -415,12 +415,16 @@ class Mission:
         if timed_out or self._stalled(obs, self._place_stand, self._place):
             why = f"time-out ({TRANSPORT_TIMEOUT_S:.0f} s)" if timed_out else f"no progress in {STALL_S:.0f} s"
             dp, _ = grasping.pose_distance(obs.tool, self._place)
-            why = f"place not reached: {why}, object {100 * dp:.1f} cm from its place pose"
-            if rec.place_attempts > self.max_retries:
-                self._close = False  # the object is let go where it is: a stated failure, not a wait
-                self._fail(obs, PLACE_BLOCKED, why)
-            elif self._plan_place(obs):
-                self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
+            self._place_failed(obs, f"place not reached: {why}, object {100 * dp:.1f} cm from its place pose")
+
+    def _place_failed(self, obs: Observation, why: str) -> None:
+        """This place stand point did not work: try another, or, out of tries, the place fails."""
+        rec = self.records[self.task]
+        if rec.place_attempts > self.max_retries:
+            self._close = False  # the object is let go where it is: a stated failure, not a wait
+            self._fail(obs, PLACE_BLOCKED, why)
+        elif self._plan_place(obs):
+            self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
 
     def _phase_lower(self, obs: Observation) -> None:
         """Down onto the surface: release at the set-down height, or where the object stops descending."""
@@ -429,28 +433,20 @@ class Mission:
             self._fail(obs, GRASP_SLIPPED, "object dropped while lowering it")
             return
         dp, _ = grasping.pose_distance(obs.tool, self._set_down)
+        contact = False
         if dp <= LOWER_TOL:
-            why = "set down: place height reached"
+            why = "place height reached"
         elif self._settled_near(obs, self._set_down, PLACE_SETTLED_TOL):
-            why = f"the object stopped descending {100 * dp:.1f} cm from the place height"
+            why, contact = f"the object stopped descending {100 * dp:.1f} cm from the place height", True
         elif self._since(obs.t) >= LOWER_TIMEOUT_S:
             why = f"lower time-out ({LOWER_TIMEOUT_S} s, {100 * dp:.1f} cm from the place height)"
         else:
             return
-        if dp > RELEASE_HEIGHT_MAX:
-            self._set_down_failed(obs, f"set-down height not reached: {why}")
+        if dp > RELEASE_HEIGHT_MAX:  # held too high over the surface to let go
+            self._place_failed(obs, f"set-down height not reached: {why}")
             return
         self._close = False
-        self._enter("release", obs.t, "set down: " + why.removeprefix("set down: ") + (" (contact)" if dp > LOWER_TOL else ""))
-
-    def _set_down_failed(self, obs: Observation, why: str) -> None:
-        """Held too high over the surface to let go: another stand point, or the place fails (held)."""
-        rec = self.records[self.task]
-        if rec.place_attempts > self.max_retries:
-            self._close = False  # out of tries: a stated failure, as in transport
-            self._fail(obs, PLACE_BLOCKED, why)
-        elif self._plan_place(obs):
-            self._enter("transport", obs.t, f"place retry {rec.place_attempts - 1}/{self.max_retries} from another stand point: {why}")
+        self._enter("release", obs.t, f"set down: {why}" + (" (contact)" if contact else ""))
 
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None

@@ -59,7 +59,8 @@ def _progress(text: str) -> None:
 
 
 # --- bus hop -------------------------------------------------------------------------------------
-def _zenoh_config(mode: str, connect: list[str], listen: list[str]):
+def raw_zenoh_config(mode: str, connect=None, listen=None):
+    """A plain zenoh-python config (no mobman Bus): the floor the bus hop is compared with."""
     import zenoh
 
     c = zenoh.Config()
@@ -81,7 +82,7 @@ def echo(connect: str, robot: str) -> int:
 
     inbox: queue.Queue = queue.Queue()
     prefix = f"mobman/{robot}"
-    with zenoh.open(_zenoh_config("peer", [connect], [])) as session, \
+    with zenoh.open(raw_zenoh_config("peer", [connect], [])) as session, \
             Bus(BusSettings(robot=robot, mode="peer", connect=[connect]), name="bench-echo") as bus:
         pong = session.declare_publisher(f"{prefix}/raw/pong", express=True,
                                          congestion_control=zenoh.CongestionControl.BLOCK)
@@ -108,7 +109,7 @@ def bus_rows(quick: bool) -> list[Row]:
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     got: queue.Queue = queue.Queue()
     prefix = f"mobman/{robot}"
-    with zenoh.open(_zenoh_config("peer", [], [endpoint])) as session, \
+    with zenoh.open(raw_zenoh_config("peer", [], [endpoint])) as session, \
             Bus(BusSettings(robot=robot, mode="peer", connect=[endpoint]), name="bench") as bus:
         session.declare_subscriber(f"{prefix}/raw/pong", lambda s: got.put(s.payload.to_bytes()))
         bus.subscribe(PONG_KEY, lambda _k, m: got.put(m))

@@ -12,7 +12,6 @@ validation on receipt and the stamping; raw zenoh sends the bytes as they are.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import struct
 import subprocess
@@ -27,23 +26,11 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from shared.bus import Bus, BusSettings  # noqa: E402
+from shared.commands.bench import raw_zenoh_config  # noqa: E402
 from tests.conftest import free_port, wait_port  # noqa: E402
 
 PAYLOAD = 1024
 KEY = "telemetry/bench/ping"
-
-
-def zenoh_config(mode: str, connect=None, listen=None):
-    import zenoh
-
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps(mode))
-    c.insert_json5("scouting/multicast/enabled", "false")
-    if connect:
-        c.insert_json5("connect/endpoints", json.dumps(connect))
-    if listen:
-        c.insert_json5("listen/endpoints", json.dumps(listen))
-    return c
 
 
 def publisher(args) -> None:
@@ -58,7 +45,7 @@ def publisher(args) -> None:
         send = lambda i: bus.publish(KEY, {"t_ns": time.monotonic_ns(), "i": i, "fill": filler}, check=False)
         close = bus.close
     else:
-        session = zenoh.open(zenoh_config(args.mode, connect, listen))
+        session = zenoh.open(raw_zenoh_config(args.mode, connect, listen))
         pub = session.declare_publisher(f"mobman/bench/{KEY}", express=True, congestion_control=zenoh.CongestionControl.BLOCK)
         send = lambda i: pub.put(struct.pack("<qi", time.monotonic_ns(), i) + filler + b"\0" * 48)
         close = session.close
@@ -108,7 +95,7 @@ def measure(kind: str, topology: str, count: int, rate: float, tmp: Path) -> np.
         bus.subscribe(KEY, lambda k, m: record(m["t_ns"]))
         close = bus.close
     else:
-        session = zenoh.open(zenoh_config(sub_mode, sub_connect, sub_listen))
+        session = zenoh.open(raw_zenoh_config(sub_mode, sub_connect, sub_listen))
         session.declare_subscriber("mobman/bench/" + KEY, lambda s: record(struct.unpack_from("<q", s.payload.to_bytes())[0]))
         close = session.close
     time.sleep(1.0)

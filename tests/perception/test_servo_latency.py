@@ -129,11 +129,11 @@ def test_the_arm_service_compensates_with_its_joint_history():
     msg = {"twist": servo_law(offset, GAINS, 0.1)[0], "offset": offset, "gains": GAINS, "max_speed": 0.1,
            "frame_stamp": 1.0}
     expected = servo_law(compensated_offset(offset, kinematics.tool_pose(q0), kinematics.tool_pose(q1)), GAINS, 0.1)[0]
-    np.testing.assert_allclose(servo_twist_now(msg, h, q1), expected, atol=1e-15)
+    np.testing.assert_allclose(servo_twist_now(msg, h), expected, atol=1e-15)
     # no motion since the frame: perception's own twist
-    np.testing.assert_allclose(servo_twist_now({**msg, "frame_stamp": 1.05}, h, q1),
+    np.testing.assert_allclose(servo_twist_now({**msg, "frame_stamp": 1.05}, h),
                                servo_law(compensated_offset(offset, kinematics.tool_pose(q1),
                                                             kinematics.tool_pose(q1)), GAINS, 0.1)[0], atol=1e-15)
-    assert servo_twist_now({**msg, "frame_stamp": -5.0}, h, q1) is None  # older than the history
+    assert servo_twist_now({**msg, "frame_stamp": -5.0}, h) is None  # older than the history
     legacy = {"twist": np.array([0.01, 0.0, 0.0])}  # a publisher without the offset
-    np.testing.assert_allclose(servo_twist_now(legacy, h, q1), legacy["twist"])
+    np.testing.assert_allclose(servo_twist_now(legacy, h), legacy["twist"])
