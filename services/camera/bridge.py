@@ -52,6 +52,9 @@ class CameraSettings:
     frame_timeout: float = 0.5  # s without a new frame: stalled
     reopen_wait: float = 0.5  # s between attempts to open a failed source
     loop: bool = False  # a video file / finished sequence starts again at its end
+    # Publish every new frame, never rate-limited: an image sequence whose images are ticks
+    # (--sequence-ticks, lockstep) must lose none, or the tick's consumers wait for it in vain.
+    every_frame: bool = False
 
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
@@ -221,7 +224,7 @@ class CameraBridge:
         if self.stalled:
             log.info("camera delivers frames")
         self.stalled = False
-        if now < self._next_publish:
+        if not self.settings.every_frame and now < self._next_publish:
             self.counters["rate_skipped"] += 1
             return False
         period = 1.0 / self.settings.rate

@@ -67,7 +67,8 @@ def device_settings(args) -> Device:
     width, height = parse_size(args.size)
     try:
         settings = CameraSettings(source=str(args.source), width=width, height=height, rate=args.fps,
-                                  exposure=args.exposure, frame_timeout=args.frame_timeout, loop=args.loop)
+                                  exposure=args.exposure, frame_timeout=args.frame_timeout, loop=args.loop,
+                                  every_frame=args.sequence_ticks)
         calibration = load_calibration(args.calibration) if args.calibration else default_calibration()
         calibration.scaled(width, height)  # refuse a size the calibration cannot be scaled to, now
     except (ValueError, CameraError) as exc:
@@ -116,7 +117,8 @@ class Camera(DeviceBridge):
 
     def describe(self) -> str:
         s = self.camera.settings
-        return f"camera {s.source!r} at {s.width}x{s.height}, at most {s.rate:.0f} Hz"
+        rate = "every frame (one a tick)" if s.every_frame else f"at most {s.rate:.0f} Hz"
+        return f"camera {s.source!r} at {s.width}x{s.height}, {rate}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -129,3 +129,19 @@ def test_capture_latency_is_checked():
     for bad in ("-0.1", "9", "nan"):
         with pytest.raises(SettingsError, match="capture-latency"):
             device_settings(parser.parse_args(["--capture-latency", bad]))
+
+
+def test_the_rate_limit_skips_frames_but_a_ticked_sequence_publishes_every_one(marker_sequence):
+    # 40 distinct frames 1 ms apart: at 30 Hz the bridge publishes 2 (at 0 and 17 ms); with every_frame
+    # (--sequence-ticks, where each image is a lockstep tick someone waits for) it publishes all 40.
+    frames = [marker_sequence.next_frame() for _ in range(12)]
+    for every_frame, expected in ((False, 2), (True, 40)):
+        out: list[dict] = []
+        bridge = CameraBridge(CameraSettings(source="x_%04d.bmp", every_frame=every_frame), default_calibration(),
+                              out.append)
+        for k in range(40):
+            image = frames[k % len(frames)].copy()
+            image[0, 0, 0] = k  # distinct bytes: not a frozen frame
+            bridge.handle_frame(image, now=100.0 + 0.001 * k)
+        assert len(out) == expected, (every_frame, len(out), bridge.counters)
+        assert bridge.counters["rate_skipped"] == 40 - expected

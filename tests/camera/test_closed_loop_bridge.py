@@ -27,11 +27,7 @@ from tests.perception.closed_loop import (
 )
 
 # Every tick waits for a render, a file and two processes: minutes on a loaded 2-core machine.
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900),
-              pytest.mark.xfail(strict=False, reason="converged at sim 2.1-2.9 s on a4dd714 (the latency-compensated "
-                                "servo); since the merge of the simulator speed-up (1da9862) it runs 10x slower "
-                                "through the bridge (stalls and reopens) and does not converge in 10 s: bisected, "
-                                "cause not found (docs/hardware.md, Not done)")]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
 
 class CameraPacedDriver(Driver):
