@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import runpy
 import sys
 
@@ -26,7 +27,10 @@ def run_service(argv: list[str]) -> int:
 
 def run_module(module: str, prog: str, argv: list[str]) -> int:
     """Run ``python -m module`` in this process with ``argv``; its exit code."""
-    importlib.import_module(module)  # fail early, with a clear import error
+    # Fail early with a clear error, without importing the module itself: runpy would then find it
+    # in sys.modules and warn ("found in sys.modules ... unpredictable behaviour") on every run.
+    if importlib.util.find_spec(module) is None:
+        raise ModuleNotFoundError(f"no module named {module!r}", name=module)
     sys.argv = [prog, *argv]
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)

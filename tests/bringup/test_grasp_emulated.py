@@ -30,10 +30,7 @@ from tests.kuka_fri.test_service import free_udp_port
 from tests.sick_lms.emulator_process import EmulatorProcess
 
 # Real time on a shared 2-core machine: the servo takes tens of seconds, start-up as long again.
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900),
-              pytest.mark.xfail(strict=False, reason="real time on a shared machine: with the latency-compensated servo "
-                                "the sequence completed in 5 of 5 runs at load 2-7 and failed once at load 13 (FRI "
-                                "frames missed, the tool sank instead of lifting) (docs/hardware.md, Not done)")]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
 CAMERA_FPS = 15.0
 GRASP_PHASES = ["approach", "servo", "reach", "close", "lift", "transport"]
