@@ -15,8 +15,9 @@ while a client is subscribed to it.
 The view is an observer and must not slow the loop it watches: each input key is taken at
 most ``--max-rate`` times per wall second on average (a token bucket of 10) (30 Hz: every tick of a 20 Hz real-time run,
 a thinned stream of a lockstep run that goes faster than real time; the thinned samples
-are counted, not errors), and the process lowers its own priority (``--nice``, 10) so the
-control processes win the CPU whenever both want it.
+are counted, not errors), and the process runs under Linux's ``SCHED_IDLE`` (``--idle-priority``,
+on by default; ``--nice``, 10, where that is off or unavailable) so the control processes win
+the CPU whenever both want it.
 """
 
 from __future__ import annotations
@@ -206,6 +207,26 @@ def make_channels(context) -> dict:
     return channels
 
 
+def lower_priority(idle: bool, nice: int) -> str:
+    """Make this process an observer of the CPU; what it got ("SCHED_IDLE", "nice N" or "unchanged").
+
+    Called before any thread starts (Linux applies both per thread; later threads inherit). SCHED_IDLE
+    runs the viewer only on a core the control processes leave idle: with the loop's processes all
+    waking at each tick, a nice-10 viewer still takes ~10 % of a core inside that burst, an idle one
+    waits for its end. Where SCHED_IDLE is not available, ``nice`` is the fallback.
+    """
+    if idle and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return "SCHED_IDLE"
+        except OSError:
+            pass  # e.g. a seccomp profile that forbids it: fall back to nice below
+    if nice:
+        os.nice(nice)
+        return f"nice {nice}"
+    return "unchanged"
+
+
 def scenario_from(args: argparse.Namespace):
     """The scenario to draw: --scenario, else $MOBMAN_SCENARIO (set by `mobman run`), else none."""
     from shared.scenario import load_scenario
@@ -224,8 +245,7 @@ def run_view(args: argparse.Namespace) -> int:
     if args.max_rate < 0:
         print("mobman view: --max-rate must be ≥ 0 (0: no limit)", file=sys.stderr)
         return 2
-    if args.nice:
-        os.nice(args.nice)  # an observer: the control processes come first
+    priority = lower_priority(args.idle_priority, args.nice)
     import foxglove
 
     context = foxglove.Context()
@@ -250,7 +270,8 @@ def run_view(args: argparse.Namespace) -> int:
             if not args.quiet:
                 print(f"mobman view: Foxglove WebSocket on ws://{args.host}:{server.port} for mobman/{settings.robot}/** "
                       f"via {','.join(settings.connect) or settings.mode}"
-                      + (f"; world from {scenario.name}" if scenario else "; no scenario: no world scene"),
+                      + (f"; world from {scenario.name}" if scenario else "; no scenario: no world scene")
+                      + f"; priority {priority}",
                       file=sys.stderr, flush=True)
             try:
                 viewer.run(stop, args.quiet)
@@ -278,7 +299,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-rate", type=float, default=DEFAULT_MAX_RATE_HZ,
                         help=f"at most this many samples per key per wall second (default {DEFAULT_MAX_RATE_HZ:g} Hz; 0: every sample)")
     parser.add_argument("--nice", type=int, default=DEFAULT_NICE,
-                        help=f"raise the process's niceness by this much (default {DEFAULT_NICE}; 0: unchanged)")
+                        help=f"raise the process's niceness by this much where --idle-priority is off or unavailable "
+                        f"(default {DEFAULT_NICE}; 0: unchanged)")
+    parser.add_argument("--idle-priority", action=argparse.BooleanOptionalAction, default=True,
+                        help="run under Linux's SCHED_IDLE: only on CPU the control processes leave idle (default on)")
     add_connection_arguments(parser)
 
 

@@ -40,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 from mcap.reader import make_reader  # noqa: E402
 
 from shared import foxglove_convert as fc  # noqa: E402
+from shared.commands.view import lower_priority  # noqa: E402
 from shared.bus import Bus, BusSettings  # noqa: E402
 from tests.conftest import free_port, wait_port  # noqa: E402
 from tests.viewer.foxglove_ws import watch  # noqa: E402
@@ -167,7 +168,7 @@ def main() -> int:
                   f"{os.getloadavg()[0]:.1f}", flush=True)
             # The benchmark's own WebSocket client stands in for a Foxglove on another machine: it must not
             # compete with the control processes either (the viewer lowers its own priority).
-            os.nice(10)
+            lower_priority(True, 10)  # the viewer's own policy: SCHED_IDLE, else nice 10
             procs = descendants(run.pid)
             for cycle in range(args.cycles):
                 if run.poll() is not None:
