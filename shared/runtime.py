@@ -42,11 +42,24 @@ from shared.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scen
 from shared.service_interface import ServiceInterface
 
 TIME_MODES = ("lockstep", "realtime")
+# Real time: "clock" steps on each tick's clock once its inputs are in (the timer without a clock),
+# "timer" always on the free-running timer (the behaviour before issue 21; for comparison).
+REALTIME_TRIGGERS = ("clock", "timer")
 # Lockstep: an input (or command) that missed a whole timeout is waited for only this
 # long from then on, until it shows up again, so a dead producer costs one timeout and
 # not one per tick (the controllers then ramp down quickly).
 ABSENT_WAIT_S = 0.05  # s
 HEALTH_PERIOD_S = 1.0
+# Ticks buffered per key: enough for any lag and for producers a few ticks ahead, bounded so that
+# a real-time run (nothing consumes by tick there but the trigger) or a flood of future ticks
+# cannot grow a process without limit (a 230 kB camera frame a tick is 4.6 MB/s).
+MAX_BUFFERED_TICKS = 64
+# Real time with a clock (the simulator): a service steps as soon as the inputs of the newest tick
+# are in, or this share of a control period after that tick's clock, whichever comes first.
+REALTIME_INPUT_WAIT = 0.6
+# Real time without a clock for this many periods (hardware: no simulator, or the clock stopped):
+# the service steps on its own free-running timer, so stale inputs still bring ramped stops.
+CLOCKLESS_PERIODS = 2.0
 
 
 # --- logging -------------------------------------------------------------------
@@ -130,6 +143,7 @@ class Settings:
     time_mode: str = "lockstep"
     rate: float = 20.0
     lockstep_timeout: float = 1.0
+    realtime_trigger: str = "clock"
     log_level: str = "info"
     seed: int = 0
     args: argparse.Namespace = field(default_factory=argparse.Namespace)
@@ -144,6 +158,8 @@ class Settings:
             raise SettingsError(f"rate {self.rate} Hz outside [0.1, 2000]")
         if self.lockstep_timeout <= 0:
             raise SettingsError("lockstep timeout must be positive")
+        if self.realtime_trigger not in REALTIME_TRIGGERS:
+            raise SettingsError(f"realtime trigger {self.realtime_trigger!r}: expected clock or timer")
         if not 0 <= self.seed <= 2**32 - 1:  # numpy refuses a negative seed deep inside a step
             raise SettingsError(f"seed {self.seed}: expected an integer in [0, {2**32 - 1}]")
 
@@ -158,6 +174,9 @@ def build_parser(name: str, add_arguments=None, description: str | None = None,
     g.add_argument("--time-mode", choices=TIME_MODES, help="lockstep (follow the sim clock) or realtime (env MOBMAN_TIME_MODE)")
     g.add_argument("--rate", type=float, help="control rate in Hz for realtime (env MOBMAN_RATE, default 20)")
     g.add_argument("--lockstep-timeout", type=float, help="s to wait for a tick's inputs before stepping with them stale (default 1.0)")
+    g.add_argument("--realtime-trigger", choices=REALTIME_TRIGGERS,
+                   help="realtime: step on each tick's clock once its inputs are in (clock, default) or on a "
+                   "free-running timer (timer) (env MOBMAN_REALTIME_TRIGGER)")
     g.add_argument("--seed", type=int, help="seed of the service's random generator (env MOBMAN_SEED)")
     g.add_argument("--log-level", default=None, help="debug, info, warning (env MOBMAN_LOG_LEVEL)")
     if add_arguments is not None:
@@ -195,6 +214,7 @@ def settings_from_args(name: str, args: argparse.Namespace, env: Mapping[str, st
         time_mode=args.time_mode or env.get("MOBMAN_TIME_MODE", "lockstep"),
         rate=args.rate if args.rate is not None else float(env.get("MOBMAN_RATE", 20.0)),
         lockstep_timeout=args.lockstep_timeout if args.lockstep_timeout is not None else float(env.get("MOBMAN_LOCKSTEP_TIMEOUT", 1.0)),
+        realtime_trigger=getattr(args, "realtime_trigger", None) or env.get("MOBMAN_REALTIME_TRIGGER", "clock"),
         log_level=args.log_level or env.get("MOBMAN_LOG_LEVEL", "info"),
         seed=args.seed if args.seed is not None else int(env.get("MOBMAN_SEED", 0)),
         args=args,
@@ -371,7 +391,10 @@ class TickInbox:
             self.received_at[key] = now
             tick = msg.get("tick")
             if tick is not None and key in self.by_tick:
-                self.by_tick[key][tick] = msg
+                buf = self.by_tick[key]
+                buf[tick] = msg
+                if len(buf) > MAX_BUFFERED_TICKS:
+                    del buf[next(iter(buf))]  # the oldest inserted: ticks come in order
             self.absent.discard(key)
             self.cv.notify_all()
 
@@ -490,8 +513,7 @@ class ServiceRunner:
                 self._reset_ticks()  # another session's clock: the simulator really restarted
             self._last_clock = msg
             self._last_clock_at = now
-            if self.mode == "lockstep":
-                self._pending.append((msg["tick"], msg["stamp"], msg["dt"], now))
+            self._pending.append((msg["tick"], msg["stamp"], msg["dt"], now))
             self.inbox.cv.notify_all()
 
     def _reset_ticks(self) -> None:
@@ -559,25 +581,77 @@ class ServiceRunner:
         return None
 
     # realtime ------------------------------------------------------------------
-    def _realtime_context(self) -> StepContext:
+    def _realtime_context(self, clock: tuple[int, float] | None = None) -> StepContext:
+        """Real time: the latest inputs, fresh when younger than their max_age.
+
+        ``clock`` (tick, stamp): a step triggered by that tick's clock; an input stamped with the
+        tick (or tick - lag) is taken over a newer or older latest one."""
         now = time.monotonic()
         inbox = self.inbox
         with inbox.cv:
             inputs, fresh = {}, set()
             for key, spec in self.service.inputs.items():
-                msg = inbox.latest.get(key)
+                msg = inbox.by_tick[key].get(clock[0] - spec.lag) if clock is not None else None
+                if msg is None:
+                    msg = inbox.latest.get(key)
                 inputs[key] = msg
                 max_age = spec.max_age if spec.max_age is not None else 3.0 * self.period
                 if msg is not None and now - inbox.received_at[key] <= max_age:
                     fresh.add(key)
-            clock = self._last_clock
             if clock is not None:
-                tick, stamp = clock["tick"], clock["stamp"] + (now - self._last_clock_at)
+                tick, stamp = clock
+            elif self._last_clock is not None:
+                tick, stamp = self._last_clock["tick"], self._last_clock["stamp"] + (now - self._last_clock_at)
             else:
                 tick, stamp = None, time.time()
             alive = frozenset(inbox.alive)
         return StepContext(tick, stamp, self.period, "realtime", inputs, frozenset(fresh), alive, self.rng,
                            self.node.bus.authority.conflicts())
+
+    def _next_realtime(self, timer_due: float) -> tuple[StepContext | None, bool]:
+        """The next real-time step: (context, clock-triggered), or (None, False) when stopping.
+
+        With a clock, tick-triggered: the step of tick k runs once the inputs stamped k (k - lag)
+        are in, so the path from a sensor reading to the command answering it is the sum of its
+        hops, not a free-running timer's phase; REALTIME_INPUT_WAIT periods after the clock it
+        runs with what it has (age limits judge freshness, as without a clock). Only the newest
+        tick is stepped: one whose successor's clock is already here is late, and skipped (counted).
+        Without a clock for CLOCKLESS_PERIODS periods: on the timer (``timer_due``)."""
+        cv = self.inbox.cv
+        wait_limit = REALTIME_INPUT_WAIT * self.period
+        with cv:
+            while not self.node.stopping.is_set():
+                now = time.monotonic()
+                while self._pending and self._last_tick_done is not None and self._pending[0][0] <= self._last_tick_done:
+                    self._pending.popleft()
+                if self.settings.realtime_trigger == "timer":
+                    self._pending.clear()  # the clock only sets tick and stamp (_realtime_context)
+                if len(self._pending) > 1:
+                    self.node.health.count("realtime_ticks_skipped", len(self._pending) - 1)
+                    while len(self._pending) > 1:
+                        self._pending.popleft()
+                if self._pending:
+                    tick, stamp, _dt, arrival = self._pending[0]
+                    waited = now - arrival
+                    missing = self.inbox.missing(self._wanted(tick), waited)
+                    if not missing or waited >= wait_limit:
+                        if missing:
+                            self.node.health.count("realtime_input_waits_expired")
+                        self._pending.popleft()
+                        self._last_tick_done = tick
+                        for key, spec in self.service.inputs.items():
+                            self.inbox.forget_before(key, tick - spec.lag - 4)
+                        break
+                    cv.wait(wait_limit - waited)
+                    continue
+                clockless = (self._last_clock is None or now - self._last_clock_at > CLOCKLESS_PERIODS * self.period
+                             or self.settings.realtime_trigger == "timer")
+                if clockless and now >= timer_due:
+                    return self._realtime_context(), False
+                cv.wait(max(timer_due - now, 0.001) if clockless else self.period)
+            else:
+                return None, False
+        return self._realtime_context((tick, stamp)), True
 
     # the loop ------------------------------------------------------------------
     def _run_step(self, ctx: StepContext) -> None:
@@ -616,14 +690,18 @@ class ServiceRunner:
         else:
             next_t = time.monotonic()
             while not stopping.is_set():
-                self._run_step(self._realtime_context())
+                ctx, by_clock = self._next_realtime(next_t)
+                if ctx is None:
+                    break
+                self._run_step(ctx)
+                now = time.monotonic()
+                if by_clock:
+                    next_t = now + self.period  # the timer takes over a period after the clock's last step
+                    continue
                 next_t += self.period
-                delay = next_t - time.monotonic()
-                if delay < -self.period:
-                    next_t = time.monotonic()  # fell far behind: do not burst to catch up
+                if next_t - now < -self.period:
+                    next_t = now  # fell far behind: do not burst to catch up
                     self.node.health.miss()
-                elif delay > 0:
-                    stopping.wait(delay)
 
 
 def parse_settings(process_cls: type[Process], argv: list[str] | None = None,

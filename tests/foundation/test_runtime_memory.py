@@ -14,7 +14,7 @@ import pytest
 
 from shared import keys
 from shared.bus import Bus, BusSettings
-from shared.runtime import Input, Node, Service, Settings, StepContext
+from shared.runtime import MAX_BUFFERED_TICKS, Input, Node, Service, Settings, StepContext
 from shared.transport import MemoryHub, key_matches
 from tests.conftest import wait_until
 
@@ -173,3 +173,82 @@ def test_a_backwards_clock_resets_a_service_only_when_the_simulator_restarted(hu
         _tick(restarted, 0)
         wait_until(lambda: len(service.contexts) == 5, 5, what="tick 0 of the new simulator")
     assert [c.tick for c in service.contexts] == [0, 1, 2, 3, 0]
+
+
+@pytest.fixture
+def running_realtime(hub):
+    """An Echo service in real time at 1 Hz: a 0.6 s input wait after each clock, 2 s without a clock
+    before the free-running timer takes over (long, so that a loaded machine cannot blur the cases)."""
+    settings = Settings(name="echo", bus=BusSettings(robot="mem"), time_mode="realtime", rate=1.0)
+    service = Echo(settings)
+    node = Node(settings, install_signals=False, announce=False, bus_factory=lambda s, n: bus_on(hub, n))
+    node.__enter__()
+    service.activate(node)
+    node.announce()
+    thread = threading.Thread(target=service.run, args=(node,), daemon=True)
+    thread.start()
+    yield service, node
+    node.stopping.set()
+    thread.join(5)
+    node.__exit__(None, None, None)
+
+
+def ticked(service: Echo) -> list[StepContext]:
+    return [c for c in service.contexts if c.tick is not None]
+
+
+def test_realtime_with_a_clock_steps_when_the_ticks_inputs_are_in(hub, running_realtime):
+    service, node = running_realtime
+    with bus_on(hub, "sim") as sim:
+        for tick in range(3):
+            sim.publish(keys.CLOCK, {"tick": tick, "dt": 1.0, "mode": "realtime"}, stamp=float(tick), tick=tick)
+            sim.publish(keys.ODOM, odom(), stamp=float(tick), tick=tick)  # the sensor after its clock, as the sim sends
+            wait_until(lambda t=tick: len(ticked(service)) == t + 1, 5, what=f"step of tick {tick}")
+    steps = ticked(service)
+    assert [c.tick for c in steps] == [0, 1, 2]
+    assert all(c.mode == "realtime" and c.fresh(keys.ODOM) for c in steps)
+    assert [c.inputs[keys.ODOM]["tick"] for c in steps] == [0, 1, 2]  # the tick's own reading, not an older one
+    assert node.health.counters.get("realtime_input_waits_expired", 0) == 0
+
+
+def test_realtime_a_clock_without_its_input_steps_after_the_wait_and_counts_it(hub, running_realtime):
+    service, node = running_realtime
+    with bus_on(hub, "sim") as sim:
+        sim.publish(keys.CLOCK, {"tick": 0, "dt": 1.0, "mode": "realtime"}, stamp=0.0, tick=0)
+        wait_until(lambda: len(ticked(service)) == 1, 5, what="the step of tick 0 after the input wait")
+    assert not ticked(service)[0].fresh(keys.ODOM)
+    assert node.health.counters["realtime_input_waits_expired"] == 1
+
+
+def test_realtime_late_ticks_are_skipped_for_the_newest(hub, running_realtime):
+    service, node = running_realtime
+    with bus_on(hub, "sim") as sim:
+        for tick in range(3):  # tick 0 and 1 never get their odometry: their moment passes
+            sim.publish(keys.CLOCK, {"tick": tick, "dt": 1.0, "mode": "realtime"}, stamp=float(tick), tick=tick)
+        sim.publish(keys.ODOM, odom(), stamp=2.0, tick=2)
+        wait_until(lambda: len(ticked(service)) == 1, 5, what="the step of tick 2")
+    assert ticked(service)[0].tick == 2 and ticked(service)[0].fresh(keys.ODOM)
+    assert node.health.counters["realtime_ticks_skipped"] == 2
+
+
+def test_realtime_without_a_clock_steps_on_its_own_timer(hub):
+    settings = Settings(name="echo", bus=BusSettings(robot="mem"), time_mode="realtime", rate=20.0)
+    service = Echo(settings)
+    with Node(settings, install_signals=False, announce=False, bus_factory=lambda s, n: bus_on(hub, n)) as node:
+        service.activate(node)
+        thread = threading.Thread(target=service.run, args=(node,), daemon=True)
+        thread.start()
+        wait_until(lambda: len(service.contexts) >= 3, 10, what="three timer steps")
+        node.stopping.set()
+        thread.join(5)
+    assert all(c.tick is None and c.mode == "realtime" for c in service.contexts)
+
+
+def test_the_tick_buffer_is_bounded(hub, running):
+    service, _node = running
+    with bus_on(hub, "sim") as sim:
+        for tick in range(200):  # no clock: nothing consumes them
+            sim.publish(keys.ODOM, odom(), stamp=tick * 0.05, tick=tick)
+        wait_until(lambda: service._runner.inbox.latest.get(keys.ODOM, {}).get("tick") == 199, 5, what="the last odom")
+    buffered = service._runner.inbox.by_tick[keys.ODOM]
+    assert len(buffered) == MAX_BUFFERED_TICKS and min(buffered) == 200 - MAX_BUFFERED_TICKS
