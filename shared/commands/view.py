@@ -3,7 +3,8 @@
 It joins the run as a Zenoh client, turns the messages it needs (shared/foxglove_convert.py,
 the same conversion ``mobman record`` writes into recordings) into Foxglove's built-in
 schemas and serves them with the ``foxglove-sdk`` WebSocket server on ``--host:--port``
-(127.0.0.1:8765). Open it in Foxglove with "Open connection" → Foxglove WebSocket →
+(127.0.0.1:8765), behind a relay that accepts both names of the protocol's subprotocol
+(shared/foxglove_relay.py). Open it in Foxglove with "Open connection" → Foxglove WebSocket →
 ``ws://127.0.0.1:8765``; the layout is docs/foxglove-layout.json.
 
 The viewer only listens. Zenoh callbacks append the payload to a bounded queue (camera
@@ -249,11 +250,25 @@ def run_view(args: argparse.Namespace) -> int:
     import foxglove
 
     context = foxglove.Context()
+    # The SDK's server speaks only the protocol's new name; unless --direct, it listens on a loopback
+    # port of its own and the relay (shared/foxglove_relay.py) serves both names on the user's port.
+    sdk_host, sdk_port = (args.host, args.port) if args.direct else ("127.0.0.1", 0)
     try:
-        server = foxglove.start_server(name=f"mobman {settings.robot}", host=args.host, port=args.port, context=context)
+        server = foxglove.start_server(name=f"mobman {settings.robot}", host=sdk_host, port=sdk_port, context=context)
     except Exception as exc:  # noqa: BLE001 -- the SDK raises its own error types (port in use, bad host)
-        print(f"mobman view: cannot start the Foxglove server on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        print(f"mobman view: cannot start the Foxglove server on {sdk_host}:{sdk_port}: {exc}", file=sys.stderr)
         return 2
+    relay = None
+    if not args.direct:
+        from shared.foxglove_relay import SubprotocolRelay
+
+        try:
+            relay = SubprotocolRelay(args.host, args.port, server.port).start()
+        except OSError as exc:
+            server.stop()
+            print(f"mobman view: cannot listen on {args.host}:{args.port}: {exc}", file=sys.stderr)
+            return 2
+    public_port = relay.port if relay is not None else server.port
     stop = threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -268,7 +283,7 @@ def run_view(args: argparse.Namespace) -> int:
         with zenoh.open(settings.zenoh_config()) as session:
             viewer = Viewer(session, settings.robot, scenario, context, args.max_rate).start()
             if not args.quiet:
-                print(f"mobman view: Foxglove WebSocket on ws://{args.host}:{server.port} for mobman/{settings.robot}/** "
+                print(f"mobman view: Foxglove WebSocket on ws://{args.host}:{public_port} for mobman/{settings.robot}/** "
                       f"via {','.join(settings.connect) or settings.mode}"
                       + (f"; world from {scenario.name}" if scenario else "; no scenario: no world scene")
                       + f"; priority {priority}",
@@ -281,6 +296,8 @@ def run_view(args: argparse.Namespace) -> int:
         print(f"mobman view: cannot open a zenoh session: {exc}", file=sys.stderr)
         return 2
     finally:
+        if relay is not None:
+            relay.stop()
         server.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -301,6 +318,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nice", type=int, default=DEFAULT_NICE,
                         help=f"raise the process's niceness by this much where --idle-priority is off or unavailable "
                         f"(default {DEFAULT_NICE}; 0: unchanged)")
+    parser.add_argument("--direct", action="store_true",
+                        help="serve the SDK's WebSocket server itself on --port: only the protocol's new name "
+                        "(foxglove.sdk.v1), no relay for viewers that offer only foxglove.websocket.v1")
     parser.add_argument("--idle-priority", action=argparse.BooleanOptionalAction, default=True,
                         help="run under Linux's SCHED_IDLE: only on CPU the control processes leave idle (default on)")
     add_connection_arguments(parser)

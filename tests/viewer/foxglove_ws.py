@@ -3,8 +3,9 @@
 Protocol: the Foxglove WebSocket protocol v1. Its subprotocol name was
 ``foxglove.websocket.v1``; the foxglove-sdk server (0.30) accepts only the new name of the
 same protocol, ``foxglove.sdk.v1``, and answers HTTP 400 "Missing expected
-sec-websocket-protocol header" to a client that offers only the old one. The client
-offers both, as Foxglove does, and records which one the server chose. The server sends JSON text frames ``serverInfo`` and
+sec-websocket-protocol header" to a client that offers only the old one; ``mobman view``'s
+relay (shared/foxglove_relay.py) accepts both. The client offers both by default, as Foxglove
+does (``subprotocols`` to offer one only), and records which one the server chose. The server sends JSON text frames ``serverInfo`` and
 ``advertise`` (channels with id, topic, encoding, schemaName, schema, schemaEncoding);
 the client sends ``subscribe`` with its own subscription ids; data comes as binary
 frames: opcode 0x01, uint32 subscription id, uint64 log time [ns], payload (all little-endian).
@@ -45,11 +46,11 @@ class Received:
 
 
 async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_channels: tuple[str, ...], timeout: float,
-                   on_subscribed=None) -> Received:
+                   on_subscribed=None, subprotocols: tuple[str, ...] = SUBPROTOCOLS) -> Received:
     got = Received()
     subs: dict[int, str] = {}
     # proxy=None: never route a loopback test through an HTTP proxy from the environment
-    async with websockets.connect(url, subprotocols=list(SUBPROTOCOLS), max_size=None, open_timeout=timeout, proxy=None) as ws:
+    async with websockets.connect(url, subprotocols=list(subprotocols), max_size=None, open_timeout=timeout, proxy=None) as ws:
         got.subprotocol = ws.subprotocol
         deadline = time.monotonic() + timeout
         end: float | None = None
@@ -96,9 +97,9 @@ async def _session(url: str, subscribe: tuple[str, ...], duration: float, wait_c
 
 
 def watch(port: int, subscribe: tuple[str, ...], duration: float, wait_channels: tuple[str, ...] = (), timeout: float = 60.0,
-          on_subscribed=None) -> Received:
+          on_subscribed=None, subprotocols: tuple[str, ...] = SUBPROTOCOLS) -> Received:
     """Connect to ws://127.0.0.1:port, wait for serverInfo and the advertise of ``wait_channels`` and
     ``subscribe``, subscribe to ``subscribe`` and collect their messages for ``duration`` seconds
     (``on_subscribed()`` is called once, right after the subscribe is sent)."""
     return asyncio.run(_session(f"ws://127.0.0.1:{port}", subscribe, duration, tuple(wait_channels) + tuple(subscribe), timeout,
-                                on_subscribed))
+                                on_subscribed, subprotocols))

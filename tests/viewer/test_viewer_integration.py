@@ -84,13 +84,21 @@ def run(tmp_path_factory):
                 bus.subscribe(key, counter(key))
             wait_until(lambda: len(seen["coord/weights"]) > 3, 300, 0.1, what="the run's first ticks")
             wait_port(view_port, 30)
-            client = watch(view_port, ("/scan", "/weights/top", "/tf"), WATCH_S, wait_channels=fc.TOPICS, timeout=120)
+            # The client offers only the protocol's old name, foxglove.websocket.v1 (what older
+            # viewers send); a second one, at the same time, only the new name foxglove.sdk.v1.
+            new_name: dict = {}
+            other = threading.Thread(target=lambda: new_name.update(got=watch(
+                view_port, ("/mission",), 2.0, wait_channels=fc.TOPICS, timeout=120, subprotocols=("foxglove.sdk.v1",))))
+            other.start()
+            client = watch(view_port, ("/scan", "/weights/top", "/tf"), WATCH_S, wait_channels=fc.TOPICS, timeout=120,
+                           subprotocols=("foxglove.websocket.v1",))
+            other.join(150)
             with lock:
                 zenoh_seen = {k: list(v) for k, v in seen.items()}
         assert run.proc.wait(400) in (0, 1), run.output()  # 1: the cut mission "fails" at max_time
         rec.proc.send_signal(signal.SIGINT)
         assert rec.proc.wait(60) == 0, rec.output()
-        yield {"client": client, "zenoh": zenoh_seen, "mcap": mcap_path, "scenario": load_scenario(scenario_path),
+        yield {"client": client, "new_name_client": new_name.get("got"), "zenoh": zenoh_seen, "mcap": mcap_path, "scenario": load_scenario(scenario_path),
                "robot": robot, "run_log": run.output(), "record_log": rec.output(), "out": tmp / "out"}
     finally:
         if rec is not None:
@@ -103,7 +111,9 @@ def run(tmp_path_factory):
 
 def test_client_gets_server_info_and_every_channel(run):
     c = run["client"]
-    assert c.subprotocol == "foxglove.sdk.v1"  # the SDK's name of protocol v1 (see foxglove_ws.py)
+    assert c.subprotocol == "foxglove.websocket.v1"  # the old name, through mobman view's relay
+    n = run["new_name_client"]
+    assert n is not None and n.subprotocol == "foxglove.sdk.v1" and set(fc.TOPICS) <= set(n.channels)
     assert c.server_info is not None and c.server_info["name"] == f"mobman {run['robot']}"
     assert set(fc.TOPICS) <= set(c.channels), sorted(c.channels)
     for topic, cls in fc.PROTOBUF_CHANNELS.items():
