@@ -10,8 +10,8 @@ schemas and serves them with the ``foxglove-sdk`` WebSocket server on ``--host:-
 The viewer only listens. Zenoh callbacks append the payload to a bounded queue (camera
 frames: the latest only); one thread decodes, converts and logs. When the queue is full
 the oldest sample is dropped and counted; a sample that cannot be decoded or converted is
-counted too; the view never stops for bad input. The camera is converted to JPEG only
-while a client is subscribed to it.
+counted too; the view never stops for bad input. The camera is taken from Zenoh (and
+converted to JPEG) only while a client is subscribed to its image or calibration.
 
 The view is an observer and must not slow the loop it watches: each input key is taken at
 most ``--max-rate`` times per wall second on average (a token bucket of 10) (30 Hz: every tick of a 20 Hz real-time run,
@@ -46,6 +46,9 @@ STATS_EVERY_S = 10.0
 DEFAULT_MAX_RATE_HZ = 30.0  # above the paper's 20 Hz, so a real-time run is shown tick by tick
 DEFAULT_NICE = 10
 BURST = 10.0  # samples per key that may come at once (a lockstep run under load is bursty)
+CAMERA_KEY = "sensor/camera"
+CAMERA_TOPICS = ("/camera/image", "/camera/calibration")  # the channels made of sensor/camera
+CAMERA_SYNC_S = 0.5  # how often the camera subscription follows the clients' subscriptions
 
 
 class ViewerStats:
@@ -106,6 +109,7 @@ class Viewer:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._subs: list[Any] = []
+        self._camera_sub: Any = None
         self._limiter = RateLimiter(max_rate_hz)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -132,12 +136,31 @@ class Viewer:
 
     def start(self) -> Viewer:
         for key in self._fc.INPUT_KEYS:
-            self._subs.append(self.session.declare_subscriber(self.prefix + key, self._on_sample))
+            if key != CAMERA_KEY:  # the camera only while someone watches it: sync_camera_subscription
+                self._subs.append(self.session.declare_subscriber(self.prefix + key, self._on_sample))
         for out in self.converter.world(0.0):
             self.publish(out)
         return self
 
+    def sync_camera_subscription(self) -> None:
+        """Take ``sensor/camera`` from Zenoh only while a client is subscribed to a channel made of it.
+
+        A frame is 230 kB a tick (4.6 MB/s at 20 Hz): unwatched, the router would still copy every
+        one to the viewer, and that copy is on the control loop's CPU."""
+        watched = any(self.channels[t].has_sinks() for t in CAMERA_TOPICS)
+        if watched and self._camera_sub is None:
+            self._camera_sub = self.session.declare_subscriber(self.prefix + CAMERA_KEY, self._on_sample)
+        elif not watched and self._camera_sub is not None:
+            try:
+                self._camera_sub.undeclare()
+            except zenoh.ZError:
+                pass  # the session is closing
+            self._camera_sub = None
+
     def stop(self) -> None:
+        if self._camera_sub is not None:
+            self._subs.append(self._camera_sub)
+            self._camera_sub = None
         for sub in self._subs:
             try:
                 sub.undeclare()
@@ -182,7 +205,11 @@ class Viewer:
 
     def run(self, stop: threading.Event, quiet: bool = False) -> None:
         next_stats = time.monotonic() + STATS_EVERY_S
+        next_sync = 0.0
         while not stop.is_set():
+            if time.monotonic() >= next_sync:
+                next_sync = time.monotonic() + CAMERA_SYNC_S
+                self.sync_camera_subscription()
             item = self._next()
             if item is None:
                 self._wake.wait(0.2)

@@ -88,7 +88,8 @@ def run(tmp_path_factory):
             # viewers send); a second one, at the same time, only the new name foxglove.sdk.v1.
             new_name: dict = {}
             other = threading.Thread(target=lambda: new_name.update(got=watch(
-                view_port, ("/mission",), 2.0, wait_channels=fc.TOPICS, timeout=120, subprotocols=("foxglove.sdk.v1",))))
+                view_port, ("/mission", "/camera/image"), 3.0, wait_channels=fc.TOPICS, timeout=120,
+                subprotocols=("foxglove.sdk.v1",))))
             other.start()
             client = watch(view_port, ("/scan", "/weights/top", "/tf"), WATCH_S, wait_channels=fc.TOPICS, timeout=120,
                            subprotocols=("foxglove.websocket.v1",))
@@ -114,6 +115,8 @@ def test_client_gets_server_info_and_every_channel(run):
     assert c.subprotocol == "foxglove.websocket.v1"  # the old name, through mobman view's relay
     n = run["new_name_client"]
     assert n is not None and n.subprotocol == "foxglove.sdk.v1" and set(fc.TOPICS) <= set(n.channels)
+    # the viewer takes sensor/camera from Zenoh only while a client watches the image: this one does
+    assert len(n.messages.get("/camera/image", [])) >= 2, {t: len(m) for t, m in n.messages.items()}
     assert c.server_info is not None and c.server_info["name"] == f"mobman {run['robot']}"
     assert set(fc.TOPICS) <= set(c.channels), sorted(c.channels)
     for topic, cls in fc.PROTOBUF_CHANNELS.items():
