@@ -7,6 +7,11 @@ outputs (docs/outputs.md). The scenario is loaded and validated here, once,
 and every process is handed the same explicit path. Exit code: 0 success, 1 a failed task (or a dead service,
 a timeout, an interruption), 2 bad input. No process is left behind, even on
 Ctrl-C.
+
+``--secure`` runs the whole stack under TLS and access control (shared/secure.py): throw-away
+certificates, the router on ``tls/`` only with the generated ACL (shared/acl.py), every child
+with its own identity and the run's own session with the read-only ``monitor`` one (``operator``
+when ``--params`` must set parameters).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import threading
 import time
 from pathlib import Path
 
-from shared import keys, processes
+from shared import keys, processes, secure
 from shared.bus import DEFAULT_ENDPOINT, Bus, BusSettings
 from shared.evaluation import RunRecorder, run_end
 from shared.param_client import ServiceQueryError, load_param_file, set_params
@@ -97,10 +102,11 @@ class Processes:
         self.children: dict[str, subprocess.Popen] = {}
         self._logs: list = []
 
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+    def start(self, name: str, argv: list[str], env: dict | None = None) -> subprocess.Popen:
+        """Start ``argv`` as ``name``; ``env`` (the run's environment by default) for this child only."""
         log = open(self.log_dir / f"{name}.log", "wb")
         self._logs.append(log)
-        proc = subprocess.Popen(argv, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        proc = subprocess.Popen(argv, cwd=ROOT, env=self.env if env is None else env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                                 preexec_fn=die_with_parent)  # noqa: PLW1509 -- one prctl call, no locks taken
         self.children[name] = proc
         # which process is which, for a user (or a test) who wants to signal one
@@ -182,6 +188,25 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise ValueError("--out '': empty; name an output folder")
 
 
+def resolve_listen(args: argparse.Namespace) -> str:
+    """The router's endpoint: ``--listen``, else the default (``tls/`` under ``--secure``). Raises ValueError."""
+    if args.secure and args.zenoh_config is not None:
+        raise ValueError("--secure makes its own zenoh configuration (TLS, access control); leave out --zenoh-config")
+    if args.listen is None:
+        return DEFAULT_ENDPOINT.replace("tcp/", "tls/", 1) if args.secure else DEFAULT_ENDPOINT
+    if args.secure and not args.listen.startswith("tls/"):
+        raise ValueError(f"--listen {args.listen}: --secure listens on TLS only; give a tls/HOST:PORT endpoint")
+    return args.listen
+
+
+def secure_identities(args: argparse.Namespace) -> tuple[str, ...]:
+    """Who gets a certificate under ``--secure``: every child as itself, and the run's own session
+    (with ``--record`` and ``--view``) as the read-only monitor, or the operator when ``--params``
+    has parameters to set."""
+    own = secure.acl.OPERATOR if args.params else secure.acl.MONITOR
+    return (*processes.CONTROLLERS, processes.SIM, own, *([secure.acl.MONITOR] if own != secure.acl.MONITOR else []))
+
+
 def make_out(out: Path) -> None:
     """Create the output folder (and its logs/). Raises ValueError with one line."""
     try:
@@ -196,6 +221,7 @@ def make_out(out: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         check_arguments(args)
+        args.listen = resolve_listen(args)
         scenario_path = (Path(args.scenario) if args.scenario else DEFAULT_SCENARIO).resolve()
         scenario = load_scenario(scenario_path)
         host, port = _endpoint_port(args.listen)
@@ -206,9 +232,9 @@ def run(args: argparse.Namespace) -> int:
     if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
         print(f"mobman run: --zenoh-config {args.zenoh_config}: no such file", file=sys.stderr)
         return 2
-    if not _loopback(host):
+    if not _loopback(host) and not args.secure:
         print(f"mobman run: warning: --listen {args.listen} opens the robot to that network: anyone who reaches it "
-              "may publish; use TLS + access control (--zenoh-config, deploy/zenoh/tls-acl)", file=sys.stderr)
+              "may publish; use --secure (TLS + access control), or --zenoh-config with deploy/zenoh/tls-acl", file=sys.stderr)
     if not _port_free(host, port):
         print(f"mobman run: {args.listen} is in use (another run?); pick another with --listen", file=sys.stderr)
         return 2
@@ -232,6 +258,16 @@ def run(args: argparse.Namespace) -> int:
     if config:  # the bottom layer of every child's session (TLS, access control); env and options on top
         env["ZENOH_CONFIG"] = config[1]
 
+    tls = None
+    if args.secure:  # the bottom layer of every session is its own identity's config
+        tls = secure.make(secure_identities(args), extra_names=(host,))
+        env["ZENOH_CONFIG"] = str(tls.config(secure.acl.MONITOR))
+        config = ["--zenoh-config", str(tls.config(secure.ROUTER))]
+    own_config = None if tls is None else str(tls.config(secure.acl.OPERATOR if args.params else secure.acl.MONITOR))
+
+    def child_env(identity: str) -> dict | None:
+        return None if tls is None else {**env, "ZENOH_CONFIG": str(tls.config(identity))}
+
     procs = Processes(out / "logs", env)
     interrupted = threading.Event()
 
@@ -249,9 +285,14 @@ def run(args: argparse.Namespace) -> int:
                                         *config])
         _wait_port(host if host not in ("0.0.0.0", "") else "127.0.0.1", port, START_TIMEOUT_S, router)
         print(f"mobman run: scenario {scenario.name} (seed {seed}, {mode}); router on {args.listen}; outputs in {out}", flush=True)
+        if tls is not None:
+            join = tls.export(out / "secure", secure.acl.MONITOR)
+            print(f"mobman run: secure: TLS only, access control, throw-away certificates (one per service); "
+                  f"join read-only with --zenoh-config {join} --connect {args.listen}", flush=True)
         if args.view:
             viewer = _start_viewer(args, robot, env, out / "logs")
-        run_bus = BusSettings(robot=robot, mode="client", connect=[args.listen], config_file=config[1] if config else None)
+        run_bus = BusSettings(robot=robot, mode="client", connect=[args.listen],
+                              config_file=own_config or (config[1] if config else None))
         with Bus(run_bus, name="run") as bus:
             alive: set[str] = set()
             bus.watch_liveliness(keys.ALIVE_ALL, lambda s, up: (alive.add if up else alive.discard)(s.split("/", 1)[1]))
@@ -261,18 +302,18 @@ def run(args: argparse.Namespace) -> int:
             if args.record:
                 recorded = [f"mobman/{robot}/{k}" for k in RECORDED]
                 procs.start("record", [sys.executable, "-m", "shared.cli", "record", "-o", args.record, "--quiet",
-                                       "--connect", args.listen, "--robot", robot, *recorded])
+                                       "--connect", args.listen, "--robot", robot, *recorded], child_env(secure.acl.MONITOR))
             scenario_arg = ["--scenario", str(scenario_path)]
             for name in processes.CONTROLLERS:
                 reads = scenario_arg if name in processes.SCENARIO_READERS else []
-                procs.start(name, [sys.executable, "-m", processes.module_for(name), *reads])
+                procs.start(name, [sys.executable, "-m", processes.module_for(name), *reads], child_env(name))
             ended_by = _wait_for(lambda: all(n in alive for n in processes.CONTROLLERS), procs, interrupted,
                                  START_TIMEOUT_S, "controllers")
             if ended_by == "ok" and param_changes:
                 ended_by = _send_param_changes(bus, args.params, param_changes)
             if ended_by == "ok":
                 sim_args = [sys.executable, "-m", processes.module_for(processes.SIM), *scenario_arg, "--seed", str(seed)]
-                procs.start(processes.SIM, sim_args)
+                procs.start(processes.SIM, sim_args, child_env(processes.SIM))
                 ended_by = _mission_loop(args, scenario, recorder, procs, interrupted, wall0)
             procs.stop(["sim"])
             time.sleep(0.3)  # let the last messages arrive
@@ -285,6 +326,8 @@ def run(args: argparse.Namespace) -> int:
         if viewer is not None:
             _stop_viewer(viewer)
         procs.close()
+        if tls is not None:
+            tls.remove()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     wall = time.monotonic() - wall0
@@ -397,10 +440,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="output folder (default runs/<scenario>-<time>)")
     p.add_argument("--seed", type=int, help="override the scenario's seed")
     p.add_argument("--realtime", action="store_true", help="run on the wall clock instead of lockstep")
-    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--listen", help=f"router endpoint (default {DEFAULT_ENDPOINT}; with --secure tls/127.0.0.1:7447)")
     p.add_argument("--robot", help="robot name (default mm1, env MOBMAN_ROBOT)")
     p.add_argument("--zenoh-config", help="zenoh json5 config of the router and every session (TLS, access control); "
                                           "--listen still names the endpoint (tcp/ or tls/)")
+    p.add_argument("--secure", action="store_true",
+                   help="TLS + access control: throw-away certificates, one identity per service; a plain tcp/ client "
+                        "cannot connect (docs/architecture.md, 'Who may publish what')")
     p.add_argument("--max-wall", type=float, help="give up after this many wall seconds")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--view", action="store_true", help="also serve a live Foxglove view (mobman view) on 127.0.0.1:--view-port")

@@ -29,6 +29,8 @@ def _bad_values(tmp_path) -> dict[str, list[str]]:
         "tcp or tls only": ["--listen", "udp/127.0.0.1:1"],
         "port out of range": ["--listen", "tcp/127.0.0.1:70000"],
         "missing zenoh config": ["--zenoh-config", str(tmp_path / "none.json5")],
+        "secure with a zenoh config": ["--secure", "--zenoh-config", str(a_file)],
+        "secure over plain tcp": ["--secure"],  # the --listen above is tcp/
     }
 
 
