@@ -5,11 +5,18 @@ the start-up configuration, then loop: receive frames until the next command is
 due, send it (zero when ``cmd/wheels`` is stale), repeat. A burst closed by 0x407
 becomes ``on_odom(msg)``. If the adapter fails, the bus is reopened; the command
 stream resumes with zero.
+
+The independent safety layer (shared/safety.py): whatever ``cmd/wheels`` says, the forward
+speed sent is capped by the protective field of the newest ``sensor/scan`` (``field.on_scan``),
+so the base stops ``PROTECTIVE_MARGIN`` before what the laser sees, braking at ``robot.A_MAX``
+after the scan's age plus one command period. Each capped 0x413 is counted
+(``safety_platform_slowdowns``; ``protective_field_blind`` when the scan stopped coming).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +28,7 @@ import can
 from services.segway_rmp import protocol as p
 from services.segway_rmp.exceptions import MalformedFrame
 from shared import robot
+from shared.safety import ProtectiveField
 from shared.slcan import shutdown_can_bus
 
 log = logging.getLogger("mobman.segway_rmp")
@@ -28,6 +36,7 @@ log = logging.getLogger("mobman.segway_rmp")
 COUNTER_NAMES = (
     "frames", "odom", "commands_sent", "malformed_frames", "missing_frames", "timeouts",
     "device_lost_events", "stale_command_sends", "clipped_commands", "config_sends", "bus_errors", "callback_errors",
+    "safety_platform_slowdowns", "protective_field_blind",
 )
 
 
@@ -61,6 +70,7 @@ class RmpSettings:
     config_retry: float = 0.5  # s between configuration resends while 0x406 disagrees
     reconnect_wait: float = 0.5  # s between attempts to reopen a failed adapter
     slcan_open_wait: float = 2.0  # s python-can waits after opening an slcan port (Arduino-style adapters reset on open)
+    protective_field: bool = True  # cap the forward speed by sensor/scan (shared/safety.py)
 
     def __post_init__(self) -> None:
         if not 10.0 <= self.rate <= 100.0:
@@ -71,10 +81,11 @@ class RmpSettings:
             raise ValueError(f"velocity scale {self.velocity_scale} outside 0..16")
 
 
-def wheel_command_to_counts(u_left: float, u_right: float, turn_scale: str) -> p.CommandCounts:
-    """cmd/wheels (rev/s) -> 0x413 counts, within robot.V_MAX / YAW_RATE_MAX and the RMP's limits."""
+def wheel_command_to_counts(u_left: float, u_right: float, turn_scale: str, v_cap: float = math.inf) -> p.CommandCounts:
+    """cmd/wheels (rev/s) -> 0x413 counts, within robot.V_MAX / YAW_RATE_MAX and the RMP's limits, and the
+    forward speed within ``v_cap`` (m/s, the protective field's; reversing and turning are not capped)."""
     v_raw, w_raw = p.wheels_to_body(u_left, u_right)
-    v = max(-robot.V_MAX, min(robot.V_MAX, v_raw))
+    v = max(-robot.V_MAX, min(robot.V_MAX, v_raw, max(0.0, v_cap)))
     w = max(-robot.YAW_RATE_MAX, min(robot.YAW_RATE_MAX, w_raw))
     counts = p.command_counts(v, w, turn_scale)
     return p.CommandCounts(counts.velocity, counts.turn, counts.clipped or v != v_raw or w != w_raw)
@@ -105,14 +116,20 @@ class RmpBridge:
         self._last_config = -1e9
         self._last_rx = 0.0
         self.last_sent = p.DecodedCommand(0, 0, 0, 0)
+        self.field = ProtectiveField()
+        self.v_cap = math.inf  # m/s, the protective field's cap on the last command sent
 
     def set_command(self, u_left: float, u_right: float, now: float | None = None) -> None:
         """Latest cmd/wheels (rev/s); a single reference assignment, safe from a callback thread."""
         self._command = (float(u_left), float(u_right), time.monotonic() if now is None else now)
 
     def health(self) -> dict:
+        field = "off" if not self.settings.protective_field else (
+            "not armed (no sensor/scan yet)" if not self.field.armed else ("blind" if self.field.blind(time.monotonic()) else "armed"))
         return {**self.counters, "device_lost": int(self.device_lost),
-                "operational_mode": -1 if self.reported_mode is None else self.reported_mode}
+                "operational_mode": -1 if self.reported_mode is None else self.reported_mode,
+                "protective_field": field, "protective_free_m": round(min(self.field.free, 1e3), 3),
+                "protective_v_cap": round(min(self.v_cap, 1e3), 3)}
 
     # --- pure-ish pieces, driven by run() and by tests ---
     def next_command(self, now: float) -> bytes:
@@ -122,8 +139,13 @@ class RmpBridge:
             counts = p.CommandCounts(0, 0, False)
             self.counters["stale_command_sends"] += 1
         else:
-            counts = wheel_command_to_counts(cmd[0], cmd[1], self.settings.turn_scale)
-            if counts.clipped:
+            self.v_cap = self.field.cap(now, 1.0 / self.settings.rate) if self.settings.protective_field else math.inf
+            counts = wheel_command_to_counts(cmd[0], cmd[1], self.settings.turn_scale, self.v_cap)
+            if p.wheels_to_body(cmd[0], cmd[1])[0] > self.v_cap:
+                self.counters["safety_platform_slowdowns"] += 1
+                if self.field.blind(now):
+                    self.counters["protective_field_blind"] += 1
+            elif counts.clipped:
                 self.counters["clipped_commands"] += 1
         if not self._pending_config and self.reported_mode != self.settings.operational_mode and now - self._last_config > self.settings.config_retry:
             self._pending_config = self.startup_configuration()

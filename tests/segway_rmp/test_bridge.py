@@ -1,15 +1,18 @@
 """The RMP bridge's device loop against the emulator: in-process virtual CAN bus, and slcan on a pty."""
 
+import dataclasses
+import math
 import threading
 import time
 import uuid
 
+import numpy as np
 import pytest
 
 from services.segway_rmp import protocol as p
 from services.segway_rmp.bridge import RmpBridge, RmpSettings, wheel_command_to_counts
 from services.segway_rmp.emulator import RmpEmulator, SlcanPtyTransport, VirtualTransport
-from shared import robot
+from shared import robot, safety
 from tests.conftest import wait_until
 
 
@@ -147,3 +150,91 @@ def test_a_failing_publisher_is_counted_and_the_command_stream_goes_on():
         n = run.c["commands_sent"]
         wait_until(lambda: run.c["commands_sent"] > n + 5, what="commands go on")
         assert run.thread.is_alive()
+
+
+# --- the bridge's own safety layer: the protective field of sensor/scan (shared/safety.py) ---
+def scan_with_wall(distance: float | None, beams: int = 181) -> dict:
+    """An LMS291-like scan over 180 degrees: a wall across the way ``distance`` m ahead of the laser
+    (None: no return anywhere)."""
+    angles = np.linspace(-math.pi / 2, math.pi / 2, beams)
+    ranges = np.full(beams, 8.0)
+    if distance is not None:
+        ahead = np.cos(angles) > 1e-3
+        ranges[ahead] = np.minimum(8.0, distance / np.cos(angles[ahead]))
+    return {"ranges": ranges, "angle_min": -math.pi / 2, "angle_increment": math.pi / (beams - 1), "range_max": 8.0}
+
+
+def drive_with_scans(run, u_left, u_right, scan, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        run.bridge.field.on_scan(scan, time.monotonic())
+        run.bridge.set_command(u_left, u_right)
+        time.sleep(0.02)
+
+
+def test_the_protective_field_slows_the_base_to_a_stop_before_the_wall():
+    with Running(*virtual()) as run:
+        wait_until(lambda: run.emu.model.mode == p.OperationalMode.TRACTOR, what="tractor mode")
+        full = robot.V_MAX / (math.pi * robot.WHEEL_DIAMETER)  # rev/s for V_MAX straight ahead
+        drive_with_scans(run, full, full, scan_with_wall(None), 0.3)  # nothing ahead: full speed goes out
+        assert run.emu.model.cmd_v_counts == round(robot.V_MAX * 332) and run.c["safety_platform_slowdowns"] == 0
+        # a wall 0.6 m ahead of the laser: 0.45 m of free way before the footprint circle
+        free = 0.6 + robot.LASER_MOUNT[0] - robot.FOOTPRINT_RADIUS
+        drive_with_scans(run, full, full, scan_with_wall(0.6), 0.3)
+        v_sent = run.emu.model.cmd_v_counts / 332
+        assert safety.speed_cap(free, 0.1) - 0.01 <= v_sent <= safety.speed_cap(free, 0.02) + 0.01, v_sent
+        assert v_sent < 0.9 * robot.V_MAX
+        n = run.c["safety_platform_slowdowns"]
+        assert n >= 5 and run.bridge.health()["protective_field"] == "armed"
+        # closer than the margin: forward is refused, turning on the spot and reversing are not
+        drive_with_scans(run, full, full, scan_with_wall(robot.FOOTPRINT_RADIUS - robot.LASER_MOUNT[0] + 0.03), 0.3)
+        assert run.emu.model.cmd_v_counts == 0 and run.emu.model.v == 0.0
+        drive_with_scans(run, -0.3, 0.3, scan_with_wall(0.2), 0.3)
+        assert run.emu.model.cmd_v_counts == 0 and run.emu.model.cmd_turn_counts != 0
+        drive_with_scans(run, -0.3, -0.3, scan_with_wall(0.2), 0.3)
+        assert run.emu.model.cmd_v_counts < 0
+        print(f"protective field: wall 0.6 m ahead -> {v_sent:.3f} m/s sent for {robot.V_MAX} commanded; "
+              f"{run.c['safety_platform_slowdowns']} capped commands")
+
+
+def test_a_field_whose_scans_stop_stops_the_base():
+    with Running(*virtual()) as run:
+        wait_until(lambda: run.emu.model.mode == p.OperationalMode.TRACTOR, what="tractor mode")
+        run.drive(0.5, 0.5, 0.3)  # no scan ever: the field is not armed (a bridge on the bench) and caps nothing
+        assert run.emu.model.cmd_v_counts > 0 and run.bridge.health()["protective_field"].startswith("not armed")
+        run.bridge.field.on_scan(scan_with_wall(None), time.monotonic())
+        run.drive(0.5, 0.5, 0.2)
+        assert run.emu.model.cmd_v_counts > 0
+        run.drive(0.5, 0.5, safety.SCAN_TIMEOUT + 0.3)  # the laser went quiet
+        assert run.emu.model.cmd_v_counts == 0 and run.c["protective_field_blind"] > 0
+        assert run.bridge.health()["protective_field"] == "blind"
+
+
+def test_the_field_can_be_switched_off():
+    transport, settings = virtual()
+    with Running(transport, dataclasses.replace(settings, protective_field=False)) as run:
+        wait_until(lambda: run.emu.model.mode == p.OperationalMode.TRACTOR, what="tractor mode")
+        drive_with_scans(run, 0.5, 0.5, scan_with_wall(0.3), 0.3)
+        assert run.emu.model.cmd_v_counts == round(p.wheels_to_body(0.5, 0.5)[0] * 332)
+        assert run.c["safety_platform_slowdowns"] == 0 and run.bridge.health()["protective_field"] == "off"
+
+
+def test_driving_at_a_wall_at_full_speed_stops_before_it():
+    """The commander says full speed ahead for 5 s; the laser sees a wall 2.0 m ahead, nearer as the
+    emulated RMP drives (its own distance count): the base comes to rest the margin before it."""
+    with Running(*virtual()) as run:
+        wait_until(lambda: run.emu.model.mode == p.OperationalMode.TRACTOR, what="tractor mode")
+        full = robot.V_MAX / (math.pi * robot.WHEEL_DIAMETER)
+        start, wall = run.emu.model.dist_fore_aft, 2.0
+        end, top = time.monotonic() + 5.0, 0.0
+        while time.monotonic() < end:
+            ahead = wall - (run.emu.model.dist_fore_aft - start)
+            run.bridge.field.on_scan(scan_with_wall(ahead), time.monotonic())
+            run.bridge.set_command(full, full)
+            top = max(top, run.emu.model.v)
+            time.sleep(0.01)
+        gap = wall - (run.emu.model.dist_fore_aft - start) - (robot.FOOTPRINT_RADIUS - robot.LASER_MOUNT[0])
+        assert run.emu.model.v == 0.0 and top > 0.5
+        assert 0.5 * safety.PROTECTIVE_MARGIN <= gap <= 0.15, gap
+        print(f"full speed at a wall: top {top:.2f} m/s, at rest {gap * 100:.1f} cm before it, "
+              f"{run.c['safety_platform_slowdowns']} capped commands")

@@ -53,3 +53,33 @@ def test_wheels_to_can_odometry_back_stale_stop_and_device_loss(bus, launch, col
     n = len(health)
     wait_until(lambda: len(health) > n + 1, 10, what="health goes on")
     assert bridge.proc.poll() is None
+
+
+def test_the_bridge_hears_the_laser_and_slows_the_base_whatever_cmd_wheels_says(bus, launch):
+    """Over Zenoh: sensor/scan with a wall 0.3 m before the footprint; cmd/wheels at the schema's
+    maximum; the RMP receives a stop, and health/segway_rmp counts the interventions."""
+    import numpy as np
+
+    from shared import messages, robot
+    health = []
+    bus.subscribe("health/segway_rmp", lambda k, m: health.append(m))
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    wall = robot.FOOTPRINT_RADIUS - robot.LASER_MOUNT[0] + 0.03  # within the 5 cm margin: no way forward at all
+    ranges = np.where(np.cos(angles) > 1e-3, np.minimum(8.0, wall / np.maximum(np.cos(angles), 1e-3)), 8.0)
+    scan = {"ranges": ranges.tolist(), "angle_min": -math.pi / 2, "angle_increment": math.pi / 180, "range_max": 8.0}
+    with EmulatorProcess("services.segway_rmp.emulator") as emu:
+        launch("services.segway_rmp", "--time-mode", "realtime", "--slcan-open-wait", "0.1",
+               env={"MOBMAN_INTERFACE": "slcan", "MOBMAN_CHANNEL": emu.address, "MOBMAN_COMMAND_RATE": "100"})
+        wait_until(lambda: emu.stats()["mode"] == p.OperationalMode.TRACTOR, 20, what="start-up configuration")
+        u = messages.WHEEL_SPEED_MAX
+        sent = []
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            bus.publish("sensor/scan", scan)
+            bus.publish("cmd/wheels", {"u_left": u, "u_right": u})
+            sent.append(emu.stats()["cmd_v_counts"])
+            time.sleep(0.05)
+        assert sent[-1] == 0 and emu.stats()["v"] == 0.0, sent
+        wait_until(lambda: health and health[-1]["safety_platform_slowdowns"] > 10, 5, what="interventions in health")
+        assert health[-1]["protective_field"] == "armed"
+        print(f"segway_rmp over Zenoh: {health[-1]['safety_platform_slowdowns']} commands capped; RMP velocity counts {sent[-5:]}")
