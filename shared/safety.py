@@ -135,3 +135,33 @@ def body_clearance(q: np.ndarray) -> float:
     body = np.where((out_h > 0.0) | (out_v > 0.0), outside, inside) - radii
     body = body[index != 0]
     return float(min(floor.min(), body.min() if body.size else math.inf))
+
+
+GUARD_PERIOD = 0.02  # s between two verdicts of ArmGuard (a forward kinematics and capsule check is ~0.1-0.6 ms)
+
+
+class ArmGuard:
+    """A bridge's hold on the arm: may it go on at ``qd`` from ``q``?
+
+    No if the arm's braking stop from where it will be at the next verdict (``q + qd GUARD_PERIOD``)
+    comes closer than ``margin`` to the floor or the platform body, and closer than it is now (so a
+    command that takes it away is always let through). The verdict is kept for ``period`` or until
+    the command changes, so a 1 kHz loop pays for one check every ``period``.
+    """
+
+    def __init__(self, period: float = GUARD_PERIOD, margin: float = ARM_MARGIN):
+        self.period, self.margin = period, margin
+        self._verdict: tuple[bool, float, int] | None = None  # (allowed, when, id of the command judged)
+        self.clearance = math.inf  # m, the arm's clearance at the last verdict
+
+    def allows(self, q: np.ndarray, qd: np.ndarray, now: float) -> bool:
+        v = self._verdict
+        if v is not None and v[2] == id(qd) and now - v[1] < self.period:
+            return v[0]
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        self.clearance = body_clearance(q)
+        then = body_clearance(braking_stop(q + qd * self.period, qd))
+        allowed = not (then < self.margin and then < self.clearance)
+        self._verdict = (allowed, now, id(qd))
+        return allowed

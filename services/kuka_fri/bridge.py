@@ -4,6 +4,13 @@
 answers each from the same thread before doing anything else (decide_command is
 a few microseconds). Joint states go to ``on_joints(msg)`` at ``publish_rate``;
 ``set_command(qd)`` takes the latest ``cmd/arm`` from any thread.
+
+The independent safety layer (shared/safety.py, ``ArmGuard``): whatever ``cmd/arm`` says, the
+bridge holds the arm's position when its braking stop would come within ``ARM_MARGIN`` of what
+the bridge knows without a map, the floor and the platform body the arm stands on (fixed in the
+arm's base frame). The map's obstacles would need the base's pose in the map, which only
+localization's estimate gives, not a safety-rated source: the simulator's layer checks them, the
+bridge does not. Each held cycle is counted (``safety_arm_holds``).
 """
 
 from __future__ import annotations
@@ -19,15 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.kuka_fri import protocol as p
-from services.kuka_fri.commander import JointVelocityEstimator, decide_command
+from services.kuka_fri.commander import CommandDecision, JointVelocityEstimator, decide_command
 from services.kuka_fri.exceptions import BadDatagram
+from shared.safety import ArmGuard
 
 log = logging.getLogger("mobman.kuka_fri")
 
 COUNTER_NAMES = (
     "measurements", "answers", "bad_datagrams", "missing_frames", "late_datagrams",
     "timeouts", "device_lost_events", "stale_command_cycles", "low_quality_cycles", "socket_errors", "callback_errors",
+    "safety_arm_holds",
 )
+SAFETY_HOLD = "safety: too near the floor or the platform"
 
 
 @dataclass(frozen=True)
@@ -38,6 +48,7 @@ class FriSettings:
     late_factor: float = 1.5  # a measurement later than this many sample times after the last is late
     device_timeout: float = 0.5  # s without a measurement: the controller counts as lost
     rt_priority: int = 0  # SCHED_FIFO priority of the UDP thread (1..99; 0 = normal scheduling)
+    arm_guard: bool = True  # hold the arm clear of the floor and the platform body (shared/safety.py)
 
 
 def _sample_time(m: np.ndarray) -> float:
@@ -63,6 +74,7 @@ class FriBridge:
         self._q_cmd: np.ndarray | None = None
         self._command: tuple[np.ndarray, float] | None = None  # (qd, monotonic receipt time)
         self._qd = JointVelocityEstimator()
+        self.guard = ArmGuard()
         self.rt_priority = 0  # the SCHED_FIFO priority actually obtained
 
     def set_command(self, qd: np.ndarray, now: float | None = None) -> None:
@@ -77,7 +89,8 @@ class FriBridge:
 
     def health(self) -> dict:
         return {**self.counters, "device_lost": int(self.device_lost), "command_mode": self.mode, "hold_reason": self.reason,
-                "rt_priority": self.rt_priority}
+                "rt_priority": self.rt_priority, "arm_guard": "on" if self.settings.arm_guard else "off",
+                "arm_body_clearance_m": round(min(self.guard.clearance, 1e3), 4)}
 
     def close(self) -> None:
         self.sock.close()
@@ -89,7 +102,13 @@ class FriBridge:
             self.counters["bad_datagrams"] += 1
             return
         gap = self._check_timing(m, now)
-        decision = decide_command(m, self._q_cmd, self.fresh_command(now))
+        qd_cmd = self.fresh_command(now)
+        decision = decide_command(m, self._q_cmd, qd_cmd)
+        if decision.mode == "move" and self.settings.arm_guard:
+            held = p.mirrored_joint_positions(m) if self._q_cmd is None else self._q_cmd
+            if not self.guard.allows(held, qd_cmd, now):
+                decision = CommandDecision(np.asarray(held, dtype=float), "hold", SAFETY_HOLD)
+                self.counters["safety_arm_holds"] += 1
         self._q_cmd = decision.joint_positions
         self._send_seq = (self._send_seq + 1) & 0xFFFF
         try:

@@ -27,6 +27,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--cmd-timeout", type=float, default=robot.BRIDGE_COMMAND_TIMEOUT, help="s after which cmd/arm is stale and the position is held")
     parser.add_argument("--publish-rate", type=float, default=100.0, help="Hz of sensor/joints")
     parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the UDP thread, 1..99 (0: off; needs CAP_SYS_NICE)")
+    parser.add_argument("--arm-guard", choices=("on", "off"), default="on",
+                        help="hold the arm when it would come within 2 mm of the floor or the platform body (shared/safety.py)")
 
 
 def device_settings(args) -> FriSettings:
@@ -38,7 +40,8 @@ def device_settings(args) -> FriSettings:
         raise SettingsError(f"--publish-rate {args.publish_rate} outside 1..1000 Hz")
     if not 0 <= args.rt_priority <= 99:
         raise SettingsError(f"--rt-priority {args.rt_priority} outside 0..99")
-    return FriSettings(bind=bind, cmd_timeout=args.cmd_timeout, publish_rate=args.publish_rate, rt_priority=args.rt_priority)
+    return FriSettings(bind=bind, cmd_timeout=args.cmd_timeout, publish_rate=args.publish_rate, rt_priority=args.rt_priority,
+                       arm_guard=args.arm_guard == "on")
 
 
 class KukaFri(DeviceBridge):

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from services.kuka_fri import protocol as p
-from services.kuka_fri.bridge import FriBridge, FriSettings
+from services.kuka_fri.bridge import SAFETY_HOLD, FriBridge, FriSettings
 from services.kuka_fri.emulator import KrcEmulator
-from shared import robot
+from shared import robot, safety
 from tests.conftest import wait_until
 
 
@@ -128,3 +128,39 @@ def test_emulator_faults_are_counted_and_survived():
         wait_until(lambda: not run.bridge.device_lost and c["answers"] > n + 20, what="back")
         assert run.emu.stats()["bad_answers"] == 0
         np.testing.assert_allclose(run.emu.last_command, run.emu.krl_q, atol=1e-5)  # no jump back to the old command
+
+
+# --- the bridge's own safety layer: the arm held clear of the floor and the platform (shared/safety.py) ---
+def test_the_arm_commanded_into_its_platform_is_held_clear_and_may_back_away():
+    """From home, shoulder (joint 2) down at 0.5 rad/s for 2 s would put the arm 0.15 m into the
+    platform body; the bridge holds it before 2 mm, and lets the opposite command through."""
+    with Running() as run:
+        wait_until(lambda: run.emu.state == p.FriState.CMD, what="CMD mode")
+        home = run.emu.q_msr.copy()
+        qd = np.zeros(7)
+        qd[1] = -0.5
+        assert safety.body_clearance(home + 2.0 * qd) < -0.1  # where the command alone would take it
+        run.command(qd, 2.0)
+        held = run.emu.q_msr.copy()
+        assert held[1] < home[1] - 0.1  # it did move a good way first
+        clearance = safety.body_clearance(held)
+        assert 0.0 <= clearance <= 0.03, clearance
+        c = run.bridge.counters
+        assert c["safety_arm_holds"] > 100 and run.bridge.reason == SAFETY_HOLD
+        np.testing.assert_allclose(run.emu.last_command, held, atol=1e-4)  # the answer is the held position
+        run.command(-qd, 0.3)  # backing away is let through
+        assert run.emu.q_msr[1] > held[1] + 0.02
+        assert run.bridge.health()["arm_guard"] == "on"
+        print(f"arm guard: shoulder commanded into the platform, held {clearance * 1000:.1f} mm clear; "
+              f"{c['safety_arm_holds']} held cycles")
+
+
+def test_the_guard_can_be_switched_off():
+    with Running(arm_guard=False) as run:
+        wait_until(lambda: run.emu.state == p.FriState.CMD, what="CMD mode")
+        home = run.emu.q_msr.copy()
+        qd = np.zeros(7)
+        qd[1] = -0.5
+        run.command(qd, 1.2)
+        assert safety.body_clearance(run.emu.q_msr) < 0.0 < safety.body_clearance(home)  # nothing stopped it
+        assert run.bridge.counters["safety_arm_holds"] == 0 and run.bridge.health()["arm_guard"] == "off"

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from shared import robot
+from shared import robot, safety
 from tests.conftest import wait_until
 from tests.sick_lms.emulator_process import EmulatorProcess
 
@@ -65,3 +65,22 @@ def test_joints_flow_cmd_arm_moves_stale_holds_and_loss_is_reported(bus, launch,
         assert alive.get("kuka_fri") is True and bridge.proc.poll() is None
         emu.send("resume")
         wait_until(lambda: health[-1]["device_lost"] == 0, 10, what="controller back")
+
+
+def test_cmd_arm_into_the_platform_is_held_and_counted_in_health(bus, launch):
+    health = []
+    bus.subscribe("health/kuka_fri", lambda k, m: health.append(m))
+    port = free_udp_port()
+    launch("services.kuka_fri", "--time-mode", "realtime", env={"MOBMAN_BIND": f"127.0.0.1:{port}"})
+    with EmulatorProcess("services.kuka_fri.emulator", "--remote", f"127.0.0.1:{port}", "--mon-cycles", "200") as emu:
+        wait_until(lambda: emu.stats()["state"] == "CMD", 10, what="CMD mode")
+        qd = np.zeros(7)
+        qd[1] = -0.5  # shoulder down: into the platform body within 0.5 rad
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            bus.publish("cmd/arm", {"qd": qd})
+            time.sleep(0.05)
+        q = np.array(emu.stats()["q_msr"])
+        assert q[1] < robot.ARM_HOME[1] - 0.1 and 0.0 <= safety.body_clearance(q) <= 0.03
+        wait_until(lambda: health and health[-1]["safety_arm_holds"] > 100, 5, what="holds in health")
+        assert health[-1]["arm_guard"] == "on" and health[-1]["arm_body_clearance_m"] < 0.03
