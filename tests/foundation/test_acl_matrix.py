@@ -1,6 +1,9 @@
 """The ACL matrix without Docker: the shipped TLS + access-control router (deploy/zenoh/tls-acl) on
-loopback, every identity's real TLS session publishing on every key and declaring every service's
-liveliness token; the router delivers exactly what shared/acl.py (from the authority table) allows."""
+loopback, every identity's real TLS session publishing on every key, subscribing to every key,
+declaring every service's liveliness token, answering every service's queryables and querying
+them; the router delivers exactly what shared/acl.py (from the authority table) allows, the table
+of docs/docker.md: everyone observes (subscribes) and queries ``srv/*/state``; each service
+publishes, announces and answers only as itself; only ``operator`` queries ``srv/*/params``."""
 
 from __future__ import annotations
 
@@ -67,6 +70,7 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
                      {"PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"}, tmp_path / "router.log")
     buses: dict[str, Bus] = {}
     seen: set[tuple[str, str]] = set()
+    heard_by: dict[str, set[tuple[str, str]]] = {i: set() for i in acl.IDENTITIES}  # what each identity's subscriber got
     tokens: set[tuple[str, str]] = set()
     lock = threading.Lock()
     observer = None
@@ -90,6 +94,11 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
         time.sleep(0.5)
         for identity in acl.IDENTITIES:
             buses[identity] = open_bus(identity)
+
+            def on_own(s, who=identity):
+                with lock:
+                    heard_by[who].add((str(s.key_expr)[len(prefix):], s.attachment.to_bytes().decode()))
+            buses[identity].subscribe_raw(prefix + "**", on_own)
             for service in (*acl.SERVICES[:3], identity):  # its own token and three others'
                 try:
                     buses[identity].declare_token(token_key(service, buses[identity].zid))
@@ -119,12 +128,80 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
         wrong = [(svc, zid_of[z]) for svc, z in announced if z in zid_of and zid_of[z] != svc]
         assert not wrong, wrong
         assert all((i, buses[i].zid) in announced for i in acl.SERVICES)
+        # subscribe: every identity is allowed to, and hears exactly the allowed publications of the others
+        # (its own publications reach its own subscriber inside its session, without the router)
+        with lock:
+            heard = {i: {(k, p) for k, p in h if p != i} for i, h in heard_by.items()}
+        for identity in acl.IDENTITIES:
+            others = {(k, p) for k, p in expected if p != identity}
+            assert others <= heard[identity], (identity, sorted(others - heard[identity])[:5])
+            assert not (heard[identity] & refused), (identity, sorted(heard[identity] & refused)[:5])
         print(f"ACL matrix: {len(acl.IDENTITIES)} identities x {len(_tries('sim'))} keys: "
-              f"{len(expected)} publications allowed and delivered, {len(refused)} refused; "
-              f"no identity's token for another service delivered")
+              f"{len(expected)} publications allowed and delivered to all {len(acl.IDENTITIES)} subscribers, "
+              f"{len(refused)} refused; no identity's token for another service delivered")
+        _query_matrix(buses, prefix)
     finally:
         for bus in buses.values():
             bus.close()
         if observer is not None:
             observer.close()
         router.stop()
+
+
+def _query_matrix(buses: dict[str, Bus], prefix: str) -> None:
+    """Every identity declares the queryables ``srv/<svc>/state`` and ``srv/<svc>/params`` of every service
+    and queries ``srv/*/state`` and ``srv/*/params``: only a service's own queryables answer (declare and
+    reply are its own), everyone's state query is answered, only the operator's params query arrives."""
+    asked: set[tuple[str, str, str]] = set()  # (owner of the queryable, its key, who asked)
+    lock = threading.Lock()
+    queryables = []
+    for owner, bus in buses.items():
+        for service in acl.SERVICES:
+            for kind in ("state", "params"):
+                key = f"{prefix}srv/{service}/{kind}"
+
+                def answer(query, owner=owner, key=key):
+                    with lock:
+                        asked.add((owner, key[len(prefix):], query.attachment.to_bytes().decode() if query.attachment else ""))
+                    query.reply(key, owner.encode())
+                queryables.append(bus.session.declare_queryable(key, answer))
+
+    def expected(querier: str, kind: str) -> set[tuple[str, str]]:
+        if kind == "params" and querier != acl.OPERATOR:
+            return set()
+        return {(f"srv/{s}/{kind}", s) for s in acl.SERVICES if s != querier}
+
+    def ask() -> dict[tuple[str, str], set[tuple[str, str]]]:
+        pending = [(q, kind, bus.session.get(f"{prefix}srv/*/{kind}", consolidation=zenoh.ConsolidationMode.NONE,
+                                              timeout=2.0, attachment=q.encode()))
+                   for q, bus in buses.items() for kind in ("state", "params")]
+        got: dict[tuple[str, str], set[tuple[str, str]]] = {}
+        for q, kind, replies in pending:
+            answers = got.setdefault((q, kind), set())
+            for reply in replies:
+                if reply.ok is not None and reply.ok.payload.to_bytes().decode() != q:  # its own answer its own, locally
+                    answers.add((str(reply.ok.key_expr)[len(prefix):], reply.ok.payload.to_bytes().decode()))
+        return got
+
+    def complete():
+        got = ask()
+        return got if all(expected(q, k) <= got[(q, k)] for q, k in got) else None
+    try:
+        got = wait_until(complete, timeout=30, interval=0.2, what="every allowed query answered")
+    except AssertionError:
+        got = ask()
+        raise AssertionError({k: sorted(expected(*k) - v) for k, v in got.items() if expected(*k) - v}) from None
+    wrong = {k: sorted(v - expected(*k)) for k, v in got.items() if v - expected(*k)}
+    assert not wrong, wrong
+    with lock:
+        foreign = {(o, k, q) for o, k, q in asked if q != o}
+    params_askers = {q for _, k, q in foreign if k.endswith("/params")}
+    assert params_askers == {acl.OPERATOR}, params_askers  # the others' params queries never left the router
+    state_askers = {q for _, k, q in foreign if k.endswith("/state")}
+    assert state_askers == set(acl.IDENTITIES), state_askers
+    for q in queryables:
+        q.undeclare()
+    n_state = sum(len(expected(q, "state")) for q in buses)
+    print(f"ACL query matrix: {len(buses)} identities x {len(acl.SERVICES)} services' srv/<svc>/state and /params "
+          f"queryables: {n_state} state answers, {len(expected(acl.OPERATOR, 'params'))} params answers (operator only) "
+          f"delivered; {len(buses) * len(acl.SERVICES) * 2 - 2 * len(acl.SERVICES)} impostor queryables never answered")
