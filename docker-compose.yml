@@ -1,7 +1,8 @@
 # mobman: the whole system, one container per service, in real time.
 #
-#   deploy/build-images.sh          # once: base image, wheelhouse, deps image, this image
-#   docker-compose up               # or `docker compose up`; outputs land in ./runs/$MOBMAN_RUN
+#   docker compose up               # with a registry: builds mobman:latest on python:3.11-slim-bookworm
+#   deploy/build-images.sh          # offline instead, once: base image, wheelhouse, deps image, this image
+#   docker-compose up               # (v1 tool) the same; outputs land in ./runs/$MOBMAN_RUN
 #
 # Every service is a Zenoh client of the router (no multicast between
 # containers). Environment knobs (defaults in brackets):
@@ -42,6 +43,8 @@ services:
     build:                        # `docker-compose build` builds the shared image once
       context: .
       dockerfile: deploy/Dockerfile
+      args:                       # the official Python image (from a registry); offline: deploy/build-images.sh
+        BASE_IMAGE: ${MOBMAN_BASE_IMAGE:-python:3.11-slim-bookworm}
     command: >-
       mobman router --zenoh-config deploy/zenoh/router.json5 --listen tcp/0.0.0.0:7447
     restart: on-failure

@@ -8,8 +8,9 @@ checks the shipped file says exactly this). Each identity is a certificate commo
   publishes only its own keys (the table, plus ``health/<svc>``, ``telemetry/<svc>/**`` and
   ``srv/<svc>/params/events``), declares only its own liveliness tokens (``alive/<svc>`` and
   ``alive/<svc>/<zid>``) and answers only its own queryables ``srv/<svc>/**``;
-* ``monitor``: read-only: observes, queries ``srv/*/state``, publishes nothing (its own
-  ``alive/monitor`` token aside);
+* ``monitor``: read-only: observes, queries ``srv/*/state``, publishes nothing (the tools' own
+  tokens ``alive/monitor``, ``alive/operator`` and ``alive/evaluate`` aside: ``mobman evaluate``
+  runs as monitor and the simulator waits for its token);
 * ``operator``: observes and is the only identity that may set parameters
   (``srv/<service>/params``: a put, or a query carrying the new values).
 
@@ -25,6 +26,8 @@ MONITOR = "monitor"
 OPERATOR = "operator"
 SERVICES = processes.SERVICES
 IDENTITIES = (*SERVICES, MONITOR, OPERATOR)
+EVALUATE = "evaluate"  # the run's listener (mobman evaluate, the compose stack's evaluator) runs as monitor
+TOOLS = (MONITOR, OPERATOR, EVALUATE)  # the liveliness tokens the read-only identities may declare
 ROBOT = "mobman/*"
 
 
@@ -59,8 +62,8 @@ def acl_config() -> dict:
         _rule("deliver", ["egress"], ["put", "delete", "liveliness_token", "query", "reply", "declare_queryable"],
               ["mobman/**", "@/**"]),
         _rule("set-params", ["ingress"], ["put", "query"], [f"{ROBOT}/srv/*/params"]),
-        _rule("monitor-token", ["ingress"], ["liveliness_token"], [f"{ROBOT}/alive/{MONITOR}", f"{ROBOT}/alive/{MONITOR}/**",
-                                                                    f"{ROBOT}/alive/{OPERATOR}", f"{ROBOT}/alive/{OPERATOR}/**"]),
+        # the tools' own tokens; ``alive/evaluate`` is the listener's (mobman evaluate) that the simulator waits for
+        _rule("monitor-token", ["ingress"], ["liveliness_token"], [f"{ROBOT}/alive/{t}{tail}" for t in TOOLS for tail in ("", "/**")]),
     ]
     subjects = [{"id": "robot", "cert_common_names": list(IDENTITIES)},
                 {"id": OPERATOR, "cert_common_names": [OPERATOR]},

@@ -61,7 +61,7 @@ def cold_build() -> None:
         t_wheels = timed([str(ROOT / "deploy/build-wheelhouse.sh"), "--force"])
         t_deps = timed(["docker", "build", "--quiet", "--no-cache", "--build-arg", f"BASE_IMAGE={base}",
                         "-f", str(ROOT / "deploy/Dockerfile.deps"), "-t", deps, str(ROOT / "deploy/wheelhouse")], env)
-        t_code = timed(["docker", "build", "--quiet", "--no-cache", "--build-arg", f"DEPS_IMAGE={deps}",
+        t_code = timed(["docker", "build", "--quiet", "--no-cache", "--build-arg", f"BASE_IMAGE={deps}",
                         "-f", str(ROOT / "deploy/Dockerfile"), "-t", image, str(ROOT)])
     finally:
         subprocess.run(["docker", "rmi", "-f", image, deps, base], capture_output=True)
@@ -76,10 +76,10 @@ def warm_builds(runs: int) -> None:
     try:
         for _ in range(runs):
             STAMP.write_text(uuid.uuid4().hex)  # a code change: the context differs
-            times.append(timed(["docker", "build", "--quiet", "-f", str(ROOT / "deploy/Dockerfile"), "-t", tag, str(ROOT)]))
+            times.append(timed(["docker", "build", "--quiet", "--build-arg", "BASE_IMAGE=mobman/deps:latest", "-f", str(ROOT / "deploy/Dockerfile"), "-t", tag, str(ROOT)]))
     finally:
         STAMP.unlink(missing_ok=True)
-    timed(["docker", "build", "--quiet", "-f", str(ROOT / "deploy/Dockerfile"), "-t", tag, str(ROOT)])
+    timed(["docker", "build", "--quiet", "--build-arg", "BASE_IMAGE=mobman/deps:latest", "-f", str(ROOT / "deploy/Dockerfile"), "-t", tag, str(ROOT)])
     summary("warm build (code change)", times)
 
 
