@@ -99,7 +99,7 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
                 with lock:
                     heard_by[who].add((str(s.key_expr)[len(prefix):], s.attachment.to_bytes().decode()))
             buses[identity].subscribe_raw(prefix + "**", on_own)
-            for service in (*acl.SERVICES[:3], identity):  # its own token and three others'
+            for service in (*acl.SERVICES[:3], identity, acl.EVALUATE):  # its own token, three others' and the evaluator's
                 try:
                     buses[identity].declare_token(token_key(service, buses[identity].zid))
                 except zenoh.ZError:
@@ -125,7 +125,10 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
         refused = {(k, i) for i in acl.IDENTITIES for k in _tries(i)} - expected
         assert not (delivered & refused), sorted(delivered & refused)
         zid_of = {bus.zid: identity for identity, bus in buses.items()}
-        wrong = [(svc, zid_of[z]) for svc, z in announced if z in zid_of and zid_of[z] != svc]
+        tools = {acl.MONITOR, acl.OPERATOR}  # the read-only identities may also announce the evaluator (mobman evaluate)
+        wrong = [(svc, zid_of[z]) for svc, z in announced if z in zid_of and zid_of[z] != svc
+                 and not (svc == acl.EVALUATE and zid_of[z] in tools)]
+        assert {zid_of[z] for svc, z in announced if svc == acl.EVALUATE and z in zid_of} == tools
         assert not wrong, wrong
         assert all((i, buses[i].zid) in announced for i in acl.SERVICES)
         # subscribe: every identity is allowed to, and hears exactly the allowed publications of the others
