@@ -5,7 +5,8 @@ certificate). While it runs, strangers try to join: a plain tcp/ client, a TLS c
 certificate, one whose certificate (CN platform_control) comes from another CA: none connects.
 The run's exported read-only identity joins and hears the clock, and the wheel commands it publishes at
 the schema's maximum never reach the robot: the router refuses it before any service's
-authority check would have to count it.
+authority check would have to count it. The run sets a parameter at a tick (``--params``): only the
+``operator`` identity may, and the run's own session holds it for that.
 """
 
 from __future__ import annotations
@@ -48,8 +49,10 @@ def test_a_secure_run_succeeds_and_strangers_cannot_connect(tmp_path):
     port, robot = free_port(), "sec" + uuid.uuid4().hex[:8]
     endpoint = f"tls/127.0.0.1:{port}"
     out = tmp_path / "out"
+    params = tmp_path / "params.toml"
+    params.write_text('[[at]]\ntick = 600\nservice = "platform_control"\nset = { v_max = 0.5 }\n')
     argv = [sys.executable, "-m", "shared.cli", "run", "--secure", "--out", str(out), "--listen", endpoint,
-            "--robot", robot, "--quiet"]
+            "--robot", robot, "--quiet", "--params", str(params)]
     run = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stop = threading.Event()
     heard: list[str] = []
@@ -92,6 +95,7 @@ def test_a_secure_run_succeeds_and_strangers_cannot_connect(tmp_path):
     assert "router on tls/" in stdout and "secure: TLS only" in stdout, stdout
     m = json.loads((out / "metrics.json").read_text())
     assert m["success"] and m["ended_by"] == "done" and m["collisions"] == 0
+    assert [(c["service"], c["tick"], c["changes"]["v_max"]["new"]) for c in m["param_changes"]] == [("platform_control", 600, 0.5)]
     assert heard, "the read-only identity never heard the clock: the refusals above prove nothing"
     assert sent["n"] > 100, sent
     # refused at the router: the simulator never even saw the monitor's wheel commands to count them
