@@ -155,3 +155,23 @@ services:
     healthcheck:
       <<: *alive-check
       test: ["CMD", "python", "/app/deploy/healthcheck.py", "tcp", "127.0.0.1:8765"]
+
+  # The whole mission under TLS + access control with throw-away certificates, off by default:
+  #   docker-compose --profile secure run --rm secure        (or `docker compose --profile secure run ...`)
+  # One container running `mobman run --secure` (docs/docker.md): its router listens on tls/ only,
+  # inside the container, every process with its own certificate; outputs in ./runs/${MOBMAN_RUN:-latest}-secure.
+  # The per-container TLS stack is the override deploy/zenoh/tls-acl/docker-compose.tls.yml.
+  secure:
+    <<: *mobman
+    profiles: ["secure"]
+    command: >-
+      mobman run --secure --quiet --scenario ${MOBMAN_SCENARIO:-shared/scenarios/paper.toml}
+      --out /runs/${MOBMAN_RUN:-latest}-secure
+    restart: "no"
+    user: "${MOBMAN_UID:-0}:${MOBMAN_GID:-0}"
+    depends_on: []
+    environment:                  # none of the stack's ZENOH_*: the run makes its own configuration
+      MOBMAN_ROBOT: ${MOBMAN_ROBOT:-mm1}
+      HOME: /tmp
+    volumes:
+      - ./runs:/runs
