@@ -1,7 +1,8 @@
 # mobman: the whole system, one container per service, in real time.
 #
-#   deploy/build-images.sh          # once: base image, wheelhouse, deps image, this image
-#   docker-compose up               # or `docker compose up`; outputs land in ./runs/$MOBMAN_RUN
+#   docker compose up               # with a registry: builds mobman:latest on python:3.11-slim-bookworm
+#   deploy/build-images.sh          # offline instead, once: base image, wheelhouse, deps image, this image
+#   docker-compose up               # (v1 tool) the same; outputs land in ./runs/$MOBMAN_RUN
 #
 # Every service is a Zenoh client of the router (no multicast between
 # containers). Environment knobs (defaults in brackets):
@@ -42,6 +43,8 @@ services:
     build:                        # `docker-compose build` builds the shared image once
       context: .
       dockerfile: deploy/Dockerfile
+      args:                       # the official Python image (from a registry); offline: deploy/build-images.sh
+        BASE_IMAGE: ${MOBMAN_BASE_IMAGE:-python:3.11-slim-bookworm}
     command: >-
       mobman router --zenoh-config deploy/zenoh/router.json5 --listen tcp/0.0.0.0:7447
     restart: on-failure
@@ -152,3 +155,23 @@ services:
     healthcheck:
       <<: *alive-check
       test: ["CMD", "python", "/app/deploy/healthcheck.py", "tcp", "127.0.0.1:8765"]
+
+  # The whole mission under TLS + access control with throw-away certificates, off by default:
+  #   docker-compose --profile secure run --rm secure        (or `docker compose --profile secure run ...`)
+  # One container running `mobman run --secure` (docs/docker.md): its router listens on tls/ only,
+  # inside the container, every process with its own certificate; outputs in ./runs/${MOBMAN_RUN:-latest}-secure.
+  # The per-container TLS stack is the override deploy/zenoh/tls-acl/docker-compose.tls.yml.
+  secure:
+    <<: *mobman
+    profiles: ["secure"]
+    command: >-
+      mobman run --secure --quiet --scenario ${MOBMAN_SCENARIO:-shared/scenarios/paper.toml}
+      --out /runs/${MOBMAN_RUN:-latest}-secure
+    restart: "no"
+    user: "${MOBMAN_UID:-0}:${MOBMAN_GID:-0}"
+    depends_on: []
+    environment:                  # none of the stack's ZENOH_*: the run makes its own configuration
+      MOBMAN_ROBOT: ${MOBMAN_ROBOT:-mm1}
+      HOME: /tmp
+    volumes:
+      - ./runs:/runs
