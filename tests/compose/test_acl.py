@@ -4,7 +4,8 @@ The router runs in the mobman image with deploy/zenoh/tls-acl/router.json5
 exactly as shipped; certificates are generated for this test by
 deploy/zenoh/tls-acl/gen-certs.sh. Clients are real Zenoh sessions on the host
 using deploy/zenoh/tls-acl/client.json5 (certificate paths pointed at the test's
-copies). An observer (CN "sim") records what the router delivers.
+copies). An observer (CN "sim") records what the router delivers. The last test runs the
+whole ACL matrix of tests/foundation/test_acl_matrix.py against this container's router.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import zenoh
 from shared.bus import Bus, BusSettings
 from tests.compose.conftest import COLD_BUILD_TIMEOUT_S, ROOT
 from tests.conftest import free_port, wait_until
+from tests.foundation.test_acl_matrix import check_acl_matrix
 
 pytestmark = [pytest.mark.compose, pytest.mark.timeout(COLD_BUILD_TIMEOUT_S)]
 
@@ -152,3 +154,9 @@ def test_plain_tcp_client_cannot_connect(acl_router):
         conf = settings.zenoh_config()
         conf.insert_json5("connect/timeout_ms", "3000")
         zenoh.open(conf).close()
+
+
+def test_the_whole_acl_matrix_holds_against_the_router_container(acl_router, certs, tmp_path):
+    # The same identities x keys matrix (publish, subscribe, tokens, queryables and get) as
+    # tests/foundation/test_acl_matrix.py runs against a host router, here against the container's.
+    check_acl_matrix(acl_router, certs, tmp_path)

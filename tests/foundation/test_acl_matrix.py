@@ -68,6 +68,16 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
     router = Process([sys.executable, "-m", "shared.commands.router", "--zenoh-config",
                       str(_patched("router.json5", certs, tmp_path)), "--listen", f"tls/127.0.0.1:{port}", "--robot", ROBOT],
                      {"PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"}, tmp_path / "router.log")
+    try:
+        wait_port(port, timeout=60)
+        check_acl_matrix(port, certs, tmp_path)
+    finally:
+        router.stop()
+
+
+def check_acl_matrix(port: int, certs: Path, tmp_path: Path) -> None:
+    """The whole matrix against the TLS + ACL router on 127.0.0.1:port (this host's, or a container's:
+    tests/compose/test_acl.py), every identity's certificate from ``certs`` (gen-certs.sh)."""
     buses: dict[str, Bus] = {}
     seen: set[tuple[str, str]] = set()
     heard_by: dict[str, set[tuple[str, str]]] = {i: set() for i in acl.IDENTITIES}  # what each identity's subscriber got
@@ -75,8 +85,6 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
     lock = threading.Lock()
     observer = None
     try:
-        wait_port(port, timeout=60)
-
         def open_bus(identity: str) -> Bus:
             settings = BusSettings(robot=ROBOT, mode="client", connect=[f"tls/localhost:{port}"],
                                    config_file=str(_patched("client.json5", certs, tmp_path, identity)))
@@ -148,7 +156,6 @@ def test_every_identity_publishes_and_announces_exactly_what_the_table_allows(tm
             bus.close()
         if observer is not None:
             observer.close()
-        router.stop()
 
 
 def _query_matrix(buses: dict[str, Bus], prefix: str) -> None:
