@@ -177,8 +177,40 @@ class RunRecorder:
                 "place_attempts": int(told.get("place_attempts", 0)),
                 "t_arrived_s": t_arrived,
                 "arrival_to_grasp_s": round(grasps[0]["t"] - t_arrived, 3) if grasps and t_arrived is not None else None,
+                # the localization's share of the place error: the pose estimate's error when it was let go
+                "pose_error_at_release_m": self._pose_error_at(releases[-1].get("t")) if releases else None,
             })
         return results
+
+    def object_results(self) -> dict[str, dict]:
+        """Each object: where it stood (the scenario), where it ended (truth), how far apart, and how far
+        the robot pushed it across its surface (the simulator's push model, docs/simulator.md). An object
+        no task picks must end where it stood: its ``displacement_m`` is how far it was disturbed."""
+        truth = self.last_truth or {}
+        final, pushed = truth.get("objects", {}), truth.get("objects_pushed", {})
+        picked = {t.pick for t in self.scenario.tasks}
+        out = {}
+        for o in self.scenario.objects:
+            end = final.get(o.name)
+            out[o.name] = {
+                "start": [round(float(v), 4) for v in o.position],
+                "end": [round(float(v), 4) for v in end] if end is not None else None,
+                "displacement_m": round(float(np.linalg.norm(np.asarray(end) - o.position)), 4) if end is not None else None,
+                "pushed_m": round(float(pushed.get(o.name, 0.0)), 4),
+                "picked": o.name in picked,
+            }
+        return out
+
+    def _pose_error_at(self, t: float | None) -> float | None:
+        """Horizontal error (m) of the pose estimate at the timeline row nearest ``t`` (s)."""
+        if t is None:
+            return None
+        rows = [r for r in self.timeline() if all(isinstance(r[c], float) and math.isfinite(r[c])
+                                                  for c in ("true_x", "true_y", "est_x", "est_y"))]
+        if not rows:
+            return None
+        r = min(rows, key=lambda r: abs(r["t"] - t))
+        return round(math.hypot(r["true_x"] - r["est_x"], r["true_y"] - r["est_y"]), 4)
 
     def metrics(self, wall_time_s: float, ended_by: str) -> dict:
         rows = self.timeline()
@@ -227,6 +259,7 @@ class RunRecorder:
             "min_platform_clearance_m": _finite_or_none(truth.get("min_platform_clearance")),
             "min_arm_clearance_m": _finite_or_none(truth.get("min_arm_clearance")),
             "min_clearance_m": {part: _finite_or_none(c if c < 1e5 else None) for part, c in (truth.get("min_part_clearance") or {}).items()},
+            "objects": self.object_results(),
             "localization": {
                 "rms_position_error_m": _rms(errors),
                 "max_position_error_m": round(max(errors), 4) if errors else None,

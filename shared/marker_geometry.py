@@ -79,6 +79,24 @@ def marker_outline(base, radius: float, height: float, eye) -> np.ndarray:
     return visible_band_outline(centre[:2], radius, centre[2] - half, centre[2] + half, eye)
 
 
+def face_band_outline(centre, half_width: float, eye) -> np.ndarray:
+    """World outline (4, 3) of the marker band on the flat face of a box object seen face-on from
+    eye (3,): the face ``half_width`` in front of the axis through ``centre`` (3,), toward the eye,
+    ``2 half_width`` wide. The coordinator approaches a box square to the face whose width the
+    fingers close on (services/coordinator/grasping.py), so this is what the pre-grasp pose sees."""
+    centre = np.asarray(centre, dtype=float)
+    toward = np.asarray(eye, dtype=float)[:2] - centre[:2]
+    n = float(np.linalg.norm(toward))
+    if n <= half_width * (1.0 + 1e-9):
+        raise GeometryError(f"eye at {n:.4f} m from the axis is inside the box (half width {half_width} m)")
+    toward = toward / n
+    side = np.array([-toward[1], toward[0]])
+    mid = centre[:2] + half_width * toward
+    half = MARKER_BAND_HEIGHT / 2.0
+    a, b = mid - half_width * side, mid + half_width * side
+    return np.array([[*a, centre[2] + half], [*b, centre[2] + half], [*b, centre[2] - half], [*a, centre[2] - half]])
+
+
 def project_points(K: np.ndarray, T_world_camera: np.ndarray, points_world) -> np.ndarray:
     """Pixel coordinates (N, 2) of world points (N, 3) through a pinhole camera.
 
@@ -107,10 +125,16 @@ def polygon_stats(uv: np.ndarray) -> ImagePolygonStats:
     return ImagePolygonStats(abs(signed), cu, cv)
 
 
-def projected_marker(K, T_world_camera, base, radius: float, height: float) -> ImagePolygonStats:
-    """Area and centroid of the marker band's projection, i.e. what an ideal detector measures."""
+def projected_marker(K, T_world_camera, base, radius: float, height: float, shape: str = "cylinder") -> ImagePolygonStats:
+    """Area and centroid of the marker band's projection, i.e. what an ideal detector measures.
+
+    shape "box": the band on the face of a box object seen face-on (``face_band_outline``), ``radius``
+    its half width."""
     eye = np.asarray(T_world_camera, dtype=float)[:3, 3]
-    outline = marker_outline(base, radius, height, eye)
+    if shape == "box":
+        outline = face_band_outline(marker_centre(base, height), radius, eye)
+    else:
+        outline = marker_outline(base, radius, height, eye)
     return polygon_stats(project_points(K, T_world_camera, outline))
 
 

@@ -144,12 +144,36 @@ class Mover:
 
 @dataclass(frozen=True)
 class GraspObject:
-    """A graspable cylinder with a green marker: position (3,) of its base centre, radius, height (m)."""
+    """A graspable object with a green marker band: position (3,) of its base centre, height (m).
+
+    shape "cylinder" (the default): an upright cylinder of ``radius``. shape "box": an upright
+    cuboid with sides ``size`` (2,) [sx, sy] along its own axes, turned ``yaw`` (rad) about z;
+    its ``radius`` is then half its narrower side (the half-width the fingers close across when
+    they approach a face, and the inscribed cylinder every cylinder-only user sees).
+    """
 
     name: str
     position: np.ndarray
     radius: float
     height: float
+    shape: str = "cylinder"
+    size: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    yaw: float = 0.0
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius (m) of the circle round the object's footprint: its radius, or a box's half diagonal."""
+        if self.shape == "box":
+            return float(np.linalg.norm(self.size) / 2.0)
+        return self.radius
+
+    def footprint_distance(self, p, position=None, yaw=None) -> float:
+        """Signed distance (m) from a floor point p (2,) to the object's footprint (< 0 inside),
+        standing at ``position`` (default: where the scenario puts it), turned ``yaw`` (a box)."""
+        base = self.position if position is None else np.asarray(position, dtype=float)
+        ob = Obstacle(self.shape if self.shape == "box" else "circle", base[:2], self.height, radius=self.radius,
+                      size=self.size, yaw=self.yaw if yaw is None else yaw)
+        return ob.footprint_distance(p)
 
 
 @dataclass(frozen=True)
@@ -260,8 +284,8 @@ class _Reader:
             raise self.fail(prefix + key, f"expected an integer, got {type(value).__name__} {value!r}")
         return value
 
-    def string(self, table: dict, key: str, prefix: str) -> str:
-        value = self.get(table, key, prefix)
+    def string(self, table: dict, key: str, prefix: str, default: Any = ...) -> str:
+        value = self.get(table, key, prefix, default)
         if not isinstance(value, str) or not value:
             raise self.fail(prefix + key, f"expected a non-empty string, got {value!r}")
         return value
@@ -381,16 +405,23 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     objects: list[GraspObject] = []
     for i, t in enumerate(r.array_of_tables(data, "objects")):
         p = f"objects[{i}]."
-        r.no_unknown(t, p, {"name", "position", "radius", "height"})
+        shape = r.string(t, "shape", p, default="cylinder")
         name = r.string(t, "name", p)
         if any(o.name == name for o in objects):
             raise r.fail(p + "name", f"duplicate object name {name!r}")
-        objects.append(GraspObject(
-            name=name,
-            position=r.vector(t, "position", p, 3),
-            radius=r.number(t, "radius", p, positive=True),
-            height=r.number(t, "height", p, positive=True),
-        ))
+        position, height = r.vector(t, "position", p, 3), r.number(t, "height", p, positive=True)
+        if shape == "cylinder":
+            r.no_unknown(t, p, {"name", "shape", "position", "radius", "height"})
+            objects.append(GraspObject(name, position, r.number(t, "radius", p, positive=True), height))
+        elif shape == "box":
+            r.no_unknown(t, p, {"name", "shape", "position", "size", "yaw", "height"})
+            size = r.vector(t, "size", p, 2)
+            if np.any(size <= 0.0):
+                raise r.fail(p + "size", f"both sides must be > 0, got {size.tolist()}")
+            objects.append(GraspObject(name, position, float(size.min()) / 2.0, height, shape="box", size=size,
+                                       yaw=r.number(t, "yaw", p, default=0.0)))
+        else:
+            raise r.fail(p + "shape", f"expected \"cylinder\" or \"box\", got {shape!r}")
 
     tasks = []
     for i, t in enumerate(r.array_of_tables(data, "tasks")):
@@ -472,10 +503,10 @@ def validate_scenario(sc: Scenario) -> None:
 
     for i, obj in enumerate(sc.objects):
         if 2.0 * obj.radius > robot.GRIPPER_MAX_OPENING:
-            raise ScenarioError(file, f"objects[{i}].radius",
-                                f"diameter {2 * obj.radius:.3f} m is too wide for the gripper "
+            raise ScenarioError(file, f"objects[{i}].{'size' if obj.shape == 'box' else 'radius'}",
+                                f"{'narrower side' if obj.shape == 'box' else 'diameter'} {2 * obj.radius:.3f} m is too wide for the gripper "
                                 f"(stroke {robot.GRIPPER_MAX_OPENING} m)")
-        _check_resting_volume(sc, file, f"objects[{i}].position", obj.position, obj.radius, "object")
+        _check_resting_volume(sc, file, f"objects[{i}].position", obj.position, obj.footprint_radius, "object")
 
     names = {o.name for o in sc.objects}
     low, high = reachable_tool_height_band()
@@ -489,7 +520,7 @@ def validate_scenario(sc: Scenario) -> None:
             raise ScenarioError(file, f"tasks[{i}].place",
                                 f"place height {task.place[2]:.3f} m puts the tool at {grasp_z:.3f} m, outside "
                                 f"the arm's reachable band [{low:.2f}, {high:.2f}] m")
-        _check_resting_volume(sc, file, f"tasks[{i}].place", task.place, obj.radius, "place")
+        _check_resting_volume(sc, file, f"tasks[{i}].place", task.place, obj.footprint_radius, "place")
 
 
 def _check_resting_volume(sc: Scenario, file, field_name: str, base: np.ndarray, radius: float, what: str) -> None:

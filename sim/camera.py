@@ -10,7 +10,7 @@ What is drawn (docs/perception.md has the colours and why):
 * box obstacles as solid boxes (top and sides, Lambert-shaded) with dark edges: tables, the
   place box;
 * circle obstacles as shaded vertical cylinders (pillars);
-* graspable objects as bluish cylinders with a white cap and the **green marker band**
+* graspable objects as bluish cylinders (or, shape "box", bluish boxes) with a white cap (top) and the **green marker band**
   (``shared.robot.MARKER_BAND_HEIGHT`` high, centred ``shared.robot.marker_height(height)``
   above the base), whose outline comes from ``shared.marker_geometry`` — the model
   perception derives its desired features from;
@@ -370,6 +370,56 @@ def _draw_object(frame: _Frame, base: np.ndarray, radius: float, height: float) 
     _draw_cap(frame, axis_xy, radius, top, OBJECT_CAP_BGR)
 
 
+def _draw_quad(frame: _Frame, corner: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray, colour) -> None:
+    """A flat parallelogram (corner + s edge_a + r edge_b, s, r in [0, 1)), ray-cast per pixel like
+    the cylinders: a pixel is the face's when its centre's ray hits inside it, so the marker's
+    pixel count is an unbiased estimate of its area (``fillPoly`` also takes the boundary pixels)."""
+    quad = np.array([corner, corner + edge_a, corner + edge_a + edge_b, corner + edge_b])
+    normal = np.cross(edge_a, edge_b)
+    normal = normal / np.linalg.norm(normal)
+    centre = quad.mean(axis=0)
+    if normal @ (frame.eye - centre) <= 0.0:
+        normal = -normal
+    projected = frame.project_bbox(quad)
+    if projected is None:
+        return
+    region, _ = projected
+    t = frame.plane_depth(region, centre, normal)
+    with np.errstate(invalid="ignore"):
+        hit = frame.eye + np.where(np.isfinite(t), t, 0.0)[..., None] * frame.world_rays(region)
+        rel = hit - corner
+        sa = rel @ edge_a / float(edge_a @ edge_a)
+        sb = rel @ edge_b / float(edge_b @ edge_b)
+    inside = np.isfinite(t) & (sa >= 0.0) & (sa < 1.0) & (sb >= 0.0) & (sb < 1.0)
+    frame.draw(region, inside, t, _shade(colour, normal))
+
+
+def _draw_box_object(frame: _Frame, base: np.ndarray, size, yaw: float, height: float) -> None:
+    """A box object (shape "box"): its visible sides, each split into body, green band and body,
+    and its top in the cap colour."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = float(size[0]) / 2.0, float(size[1]) / 2.0
+    corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, -s], [s, c]]).T + base[:2]
+    centre_z = marker_centre(base, height)[2]
+    top = base[2] + height
+    band_low = max(centre_z - MARKER_BAND_HEIGHT / 2.0, base[2])
+    band_high = min(centre_z + MARKER_BAND_HEIGHT / 2.0, top)
+    middle = np.array([base[0], base[1], top - height / 2.0])
+    if frame.eye[2] > top:
+        a = np.array([*corners[2], top])
+        _draw_quad(frame, a, np.array([*(corners[3] - corners[2]), 0.0]), np.array([*(corners[1] - corners[2]), 0.0]),
+                   OBJECT_CAP_BGR)
+    for i in range(4):
+        a, b = corners[i], corners[(i + 1) % 4]
+        out = np.array([*((a + b) / 2.0 - middle[:2]), 0.0])
+        if out @ (frame.eye - np.array([*((a + b) / 2.0), middle[2]])) <= 0.0:
+            continue  # back face
+        for z0, z1, colour in ((base[2], band_low, OBJECT_BODY_BGR), (band_low, band_high, MARKER_BGR),
+                               (band_high, top, OBJECT_BODY_BGR)):
+            if z1 > z0:
+                _draw_quad(frame, np.array([*a, z0]), np.array([*(b - a), 0.0]), np.array([0.0, 0.0, z1 - z0]), colour)
+
+
 def render_camera(
     scenario,
     object_positions: dict[str, np.ndarray],
@@ -378,6 +428,7 @@ def render_camera(
     *,
     brightness: float = 1.0,
     model: CameraModel | None = None,
+    object_yaws: dict[str, float] | None = None,
 ) -> np.ndarray:
     """Render the wrist camera image (H, W, 3) uint8 BGR of a scenario.
 
@@ -389,6 +440,8 @@ def render_camera(
         rng: generator for the pixel noise; None renders without noise (a clean image).
         brightness: scene illumination factor (1.0 nominal) applied before the noise.
         model: intrinsics and image size; default ``shared.robot.camera_matrix()``, 320 x 240.
+        object_yaws: current yaw [rad] of each box object by name (it turns with the tool while
+            held); missing: its scenario yaw.
     """
     frame = _Frame(model or _default_model(), T_world_camera)
     _draw_background(frame, scenario.walls)
@@ -401,7 +454,11 @@ def render_camera(
             _draw_cap(frame, centre, obstacle.radius, obstacle.height, PILLAR_BGR)
     for obj in scenario.objects:
         base = np.asarray(object_positions.get(obj.name, obj.position), dtype=float)
-        _draw_object(frame, base, float(obj.radius), float(obj.height))
+        if obj.shape == "box":
+            yaw = (object_yaws or {}).get(obj.name, obj.yaw)
+            _draw_box_object(frame, base, obj.size, float(yaw), float(obj.height))
+        else:
+            _draw_object(frame, base, float(obj.radius), float(obj.height))
     image = frame.image
     if brightness != 1.0:
         image *= np.float32(brightness)

@@ -4,7 +4,7 @@
   (every obstacle, whatever its height: the base is as tall as a table) and movers (circles).
 * Arm: capsules along the links (``sim.arm.LINK_CAPSULES``) against obstacles as vertical prisms
   from the floor to their height, walls (floor-to-ceiling lines), movers (MOVER_HEIGHT cylinders),
-  objects (cylinders), the floor and the platform body (all links but the base column). Each capsule axis is sampled every CAPSULE_STEP; the distance
+  objects (cylinders and boxes), the floor and the platform body (all links but the base column). Each capsule axis is sampled every CAPSULE_STEP; the distance
   of a sampled axis overestimates the true one by at most (step/2)^2 / (2 r_curvature), well under
   a millimetre for the obstacle sizes of the scenarios.
 
@@ -99,12 +99,42 @@ def sample_capsules(ends: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np
 
 
 class Cylinder(NamedTuple):
-    """An upright cylinder: name, base (3,), radius, height (m)."""
+    """A free object: an upright cylinder (name, base (3,), radius, height m) or, with ``size``
+    (2,) [sx, sy] set, an upright box of those sides turned ``yaw`` about z (then ``radius`` is
+    unused for its footprint)."""
 
     name: str
     base: np.ndarray
     radius: float
     height: float
+    size: np.ndarray | None = None
+    yaw: float = 0.0
+
+    def horizontal_distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed horizontal distances (P,) from points (P, 2+) to the footprint (< 0 inside)."""
+        if self.size is None:
+            return np.linalg.norm(points[:, :2] - self.base[:2], axis=1) - self.radius
+        box = Obstacle("box", np.asarray(self.base[:2], dtype=float), self.height, size=self.size, yaw=self.yaw)
+        return footprint_distance(box, points)
+
+
+def object_push(points: np.ndarray, radii: np.ndarray, obj: Cylinder) -> np.ndarray:
+    """Horizontal displacement (2,) that moves ``obj`` clear of the sampled spheres (points (P, 3),
+    radii (P,)) that penetrate it: the deepest penetration, along the horizontal line from the
+    sphere's centre through the object's axis (zeros when nothing touches it).
+
+    The push model of sim/world.py: a free object standing on a surface is shoved sideways by the
+    robot, not lifted; the contact still counts as a collision."""
+    if not len(points):
+        return np.zeros(2)
+    d = prism_distance(obj.horizontal_distance(points), points[:, 2], obj.base[2], obj.base[2] + obj.height) - radii
+    i = int(np.argmin(d))
+    if d[i] >= 0.0:
+        return np.zeros(2)
+    away = np.asarray(obj.base[:2], dtype=float) - points[i, :2]
+    n = float(np.linalg.norm(away))
+    away = np.array([1.0, 0.0]) if n < 1e-9 else away / n
+    return -float(d[i]) * away
 
 
 def held_object_axis(base: np.ndarray, radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +186,7 @@ def arm_contact(points: np.ndarray, radii: np.ndarray, capsule: np.ndarray, part
         dh = np.linalg.norm(points[:, :2] - movers[j], axis=1) - mover_radii[j]
         consider(prism_distance(dh, points[:, 2], -math.inf, MOVER_HEIGHT), f"mover[{j}]")
     for cyl in cylinders:
-        dh = np.linalg.norm(points[:, :2] - cyl.base[:2], axis=1) - cyl.radius
+        dh = cyl.horizontal_distance(points)
         consider(prism_distance(dh, points[:, 2], cyl.base[2], cyl.base[2] + cyl.height), f"object:{cyl.name}")
     for name, body in bodies:
         consider(prism_distance(footprint_distance(body, points), points[:, 2], -math.inf, body.height), name)

@@ -1,6 +1,7 @@
 """Schunk PG70 parallel gripper: finite-speed fingers, grasp test, held and released objects.
 
-Pure math. Objects are upright cylinders given by their base centre (3,), radius and height.
+Pure math. Objects are upright cylinders given by their base centre (3,), radius and height, or
+upright boxes (sides and yaw too).
 The fingers close along the tool y axis; the tool z axis is the approach direction.
 """
 
@@ -32,11 +33,26 @@ class GripperState(NamedTuple):
 
 
 class Graspable(NamedTuple):
-    """Where an object stands: base (3,), radius, height (m)."""
+    """Where an object stands: base (3,), radius, height (m); a box (shape "box") also has its
+    sides ``size`` (2,) and ``yaw`` (rad), and is as wide as its extent across the fingers."""
 
     base: np.ndarray
     radius: float
     height: float
+    size: np.ndarray | None = None
+    yaw: float = 0.0
+
+
+def grip_width(T_world_tool: np.ndarray, obj: Graspable) -> float:
+    """Width (m) of the object between the fingers (closing along tool y): a cylinder's diameter,
+    a box's extent along the finger axis projected on the floor."""
+    if obj.size is None:
+        return 2.0 * obj.radius
+    u = np.asarray(T_world_tool[:2, 1], dtype=float)
+    n = float(np.linalg.norm(u))
+    u = np.array([1.0, 0.0]) if n < 1e-9 else u / n
+    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+    return float(obj.size[0] * abs(u[0] * c + u[1] * s) + obj.size[1] * abs(-u[0] * s + u[1] * c))
 
 
 def initial_gripper() -> GripperState:
@@ -47,7 +63,7 @@ def between_fingers(T_world_tool: np.ndarray, obj: Graspable) -> bool:
     """True when the object's axis passes within GRIPPER_TOLERANCE of the tool centre point, at a
     height on the object, with the fingers closing across it and the object narrower than the stroke."""
     tcp = T_world_tool[:3, 3]
-    if 2.0 * obj.radius > robot.GRIPPER_MAX_OPENING:
+    if grip_width(T_world_tool, obj) > robot.GRIPPER_MAX_OPENING:
         return False
     if not (obj.base[2] <= tcp[2] <= obj.base[2] + obj.height):
         return False
@@ -73,9 +89,10 @@ def step_gripper(state: GripperState, close: bool, dt: float, T_world_tool: np.n
         candidate = None
         for name in sorted(objects):
             obj = objects[name]
-            if between_fingers(T_world_tool, obj) and 2.0 * obj.radius <= state.opening + 1e-9:
+            width = grip_width(T_world_tool, obj)
+            if between_fingers(T_world_tool, obj) and width <= state.opening + 1e-9:
                 candidate = name
-                target = 2.0 * obj.radius
+                target = width
                 break
         opening = max(state.opening - travel, target)
         if candidate is not None and opening <= target + 1e-9:
@@ -85,10 +102,10 @@ def step_gripper(state: GripperState, close: bool, dt: float, T_world_tool: np.n
         return GripperState(opening, None, None), None
     opening = min(state.opening + travel, robot.GRIPPER_MAX_OPENING)
     if state.holding is not None:
-        held_radius = objects[state.holding].radius if state.holding in objects else 0.0
+        held_width = grip_width(T_world_tool, objects[state.holding]) if state.holding in objects else 0.0
         # Fully open always lets go: an object within RELEASE_MARGIN of the stroke (the scenario
         # allows 2 r up to GRIPPER_MAX_OPENING) would otherwise never come free.
-        if opening > 2.0 * held_radius + RELEASE_MARGIN or opening >= robot.GRIPPER_MAX_OPENING:
+        if opening > held_width + RELEASE_MARGIN or opening >= robot.GRIPPER_MAX_OPENING:
             return GripperState(opening, None, None), "release"
         return GripperState(opening, state.holding, state.held_offset), None
     return GripperState(opening, None, None), None

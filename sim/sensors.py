@@ -150,6 +150,7 @@ def truth_state(world: World) -> dict:
         "held_clearance": _finite(world.held_contact.clearance),
         "min_part_clearance": {part: _finite(c) for part, c in world.min_part_clearance.items()},
         "objects": {name: pos.tolist() for name, pos in sorted(world.objects.items())},
+        "objects_pushed": {name: float(d) for name, d in sorted(world.pushed.items())},
         "movers": world.movers().tolist(),
         "counters": world.counters.as_dict(),
         # sim time the last wheel command came (-1: none yet): stop latencies in the sim's own time

@@ -211,7 +211,7 @@ class Simulator(Process):
         cfg = self.model
         gain = errors.brightness_gain(cfg, w.t, self.brightness_phase) if cfg.camera_brightness > 0.0 else 1.0
         image = render(w.scenario, w.objects, sensors.camera_pose(w), self.camera_rng,
-                       brightness=gain, model=self.camera_model)
+                       brightness=gain, model=self.camera_model, object_yaws=w.object_yaw)
         image = errors.add_pixel_noise(image, cfg.camera_noise, self.camera_rng)
         self.frames.append(image)
         if len(self.frames) <= cfg.camera_latency:

@@ -32,6 +32,11 @@ PLATFORM_BODY = "platform_body"  # the thing an arm link touches inside the plat
 HELD_PART = "held_object"  # the part name of the held object in contacts and collision events
 
 
+def _finger_yaw(T_world_tool: np.ndarray) -> float:
+    """Heading (rad) of the finger axis (tool y) on the floor: a held box turns with it."""
+    return math.atan2(float(T_world_tool[1, 1]), float(T_world_tool[0, 1]))
+
+
 def mover_positions(sc: Scenario, t: float) -> np.ndarray:
     """Positions (n_movers, 2) of the movers at time t (s) if none ever waited (see World)."""
     return mover_positions_along(sc, np.array([m.speed * max(t, 0.0) for m in sc.movers]))
@@ -105,6 +110,11 @@ class World:
     gripper: gripper_model.GripperState
     objects: dict[str, np.ndarray]
     rng: np.random.Generator
+    # yaw (rad) of every object about z: a box's sides turn with the tool while it is held
+    object_yaw: dict[str, float] = field(default_factory=dict)
+    # how far (m, summed) the robot has pushed each free object across its surface (see _push_objects)
+    pushed: dict[str, float] = field(default_factory=dict)
+    held_yaw_offset: float = 0.0  # the held object's yaw less the finger axis's, fixed at the grasp
     t: float = 0.0
     tick: int = 0
     arm_com_home: float = 0.0
@@ -145,6 +155,8 @@ class World:
             gripper=gripper_model.initial_gripper(),
             objects={o.name: o.position.copy() for o in sc.objects},
             rng=rng if rng is not None else np.random.default_rng(sc.seed),
+            object_yaw={o.name: float(o.yaw) for o in sc.objects},
+            pushed={o.name: 0.0 for o in sc.objects},
             arm_com_home=arm_model.arm_com_forward(q0),
             mover_walked=np.zeros(len(sc.movers)),
         )
@@ -293,7 +305,9 @@ class World:
 
     def _graspables(self) -> dict[str, gripper_model.Graspable]:
         sc = self.scenario
-        return {o.name: gripper_model.Graspable(self.objects[o.name], o.radius, o.height) for o in sc.objects}
+        return {o.name: gripper_model.Graspable(self.objects[o.name], o.radius, o.height,
+                                                o.size if o.shape == "box" else None, self.object_yaw[o.name])
+                for o in sc.objects}
 
     def _step_gripper(self, dt: float) -> None:
         T_tool = self.tool_pose()
@@ -302,8 +316,11 @@ class World:
         held_before = self.gripper.holding
         self.gripper, event = gripper_model.step_gripper(self.gripper, self.close_cmd, dt, T_tool,
                                                          free if held_before is None else graspables)
+        if event == "grasp":
+            self.held_yaw_offset = self.object_yaw[self.gripper.holding] - _finger_yaw(T_tool)
         if self.gripper.holding is not None:
             self.objects[self.gripper.holding] = gripper_model.held_object_base(T_tool, self.gripper.held_offset)
+            self.object_yaw[self.gripper.holding] = _finger_yaw(T_tool) + self.held_yaw_offset
         if event == "grasp":
             self.counters.grasps += 1
             name = self.gripper.holding
@@ -351,8 +368,9 @@ class World:
             if o.name == self.gripper.holding:
                 continue  # a held object moves with the tool: it is checked as a part of the robot below
             base = self.objects[o.name]
-            cylinders.append(collisions.Cylinder(o.name, base, o.radius, o.height))
-            if np.linalg.norm(tcp[:2] - base[:2]) <= GRASP_ZONE + o.radius:
+            cylinders.append(collisions.Cylinder(o.name, base, o.radius, o.height, o.size if o.shape == "box" else None,
+                                                 self.object_yaw[o.name]))
+            if np.linalg.norm(tcp[:2] - base[:2]) <= GRASP_ZONE + o.footprint_radius:
                 skip[f"object:{o.name}"] = {arm_model.GRIPPER_CAPSULE}
         # The arm must not pass through the body it stands on (its base column sits on top of it).
         body = Obstacle("circle", np.array([p.x, p.y]), robot.PLATFORM_BODY_HEIGHT, radius=robot.FOOTPRINT_RADIUS)
@@ -367,9 +385,10 @@ class World:
                                                  movers, radii, cylinders, skip, bodies)
         self.arm_contact = min(links_contact, gripper_contact)
         self.held_contact = collisions.Contact(math.inf, HELD_PART, "")
+        held_samples = None
         if self.gripper.holding is not None:
             held = sc.object(self.gripper.holding)
-            hp, hr = collisions.held_object_axis(self.objects[held.name], held.radius, held.height)
+            hp, hr = held_samples = collisions.held_object_axis(self.objects[held.name], held.footprint_radius, held.height)
             self.held_contact = collisions.arm_contact(hp, hr, np.zeros(len(hp), dtype=int), [HELD_PART], walls,
                                                        sc.obstacles, movers, radii, cylinders, {}, bodies)
         self.min_platform_clearance = min(self.min_platform_clearance, self.platform_contact.clearance)
@@ -389,6 +408,30 @@ class World:
                 event["object"] = self.gripper.holding
             self.events.append(event)
         self.in_contact = set(touching)
+        self._push_objects(cylinders, skip, points, prad, pidx, held_samples)
+
+    def _push_objects(self, free, skip, points, radii, capsule, held_samples) -> None:
+        """The robot shoves the free objects it cuts into: each one (``free``: collisions.Cylinder)
+        penetrated by an arm link, the gripper (but the object in its mouth, ``skip``) or the held
+        object is moved sideways out of the deepest penetration, and falls to the surface under it
+        if it leaves its own. The contact has already counted as a collision (``_update_contacts``);
+        the move is summed in ``pushed`` and shows in the object's final position (metrics.json)."""
+        for cyl in free:
+            excluded = skip.get(f"object:{cyl.name}", set())
+            keep = ~np.isin(capsule, list(excluded)) if excluded else np.ones(len(points), dtype=bool)
+            pts, rad = points[keep], radii[keep]
+            if held_samples is not None:
+                pts, rad = np.vstack([pts, held_samples[0]]), np.concatenate([rad, held_samples[1]])
+            push = collisions.object_push(pts, rad, cyl)
+            amount = float(np.linalg.norm(push))
+            if amount <= 0.0:
+                continue
+            pos = self.objects[cyl.name].copy()
+            pos[:2] += push
+            surfaces: list = [(lambda p, ob=ob: ob.footprint_distance(p), ob.height) for ob in self.scenario.obstacles]
+            pos[2] = gripper_model.resting_height(pos[:2], float(pos[2]), surfaces)
+            self.objects[cyl.name] = pos
+            self.pushed[cyl.name] += amount
 
     def drain_events(self) -> list[dict]:
         """Events since the last call, oldest first."""

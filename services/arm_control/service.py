@@ -57,7 +57,8 @@ def held_point(scenario, gripper: dict | None) -> np.ndarray | None:
         obj = scenario.object(name)
     except (KeyError, ValueError):
         return None  # not a scenario object: nothing known about its size
-    return np.array([robot.marker_height(obj.height) - obj.radius, 0.0, 0.0, obj.radius])
+    r = obj.footprint_radius  # a box: its half diagonal
+    return np.array([robot.marker_height(obj.height) - r, 0.0, 0.0, r])
 
 
 def servo_twist_now(marker: dict, history: PoseHistory) -> np.ndarray | None:

@@ -64,7 +64,22 @@ def clearance(sc: Scenario, p_xy, ignore_around=None) -> float:
     return best
 
 
-def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, avoid=(), travel=None) -> np.ndarray:
+def approach_directions(obj) -> list[float] | None:
+    """The approach headings (rad, world) a grasp of ``obj`` may come from; None: any.
+
+    A cylinder is as wide from every side. A box (shape "box") is approached square to a face, and
+    to one whose width across the fingers (tool y) is the narrower side (2 ``radius``): along its
+    longer side's axis, from either end (both axes for a square). The camera then sees that face
+    face-on, as the servo's desired features assume (shared/marker_geometry.py face_band_outline)."""
+    if getattr(obj, "shape", "cylinder") != "box":
+        return None
+    sx, sy = float(obj.size[0]), float(obj.size[1])
+    axes = [obj.yaw] if sx > sy + 1e-9 else [obj.yaw + math.pi / 2] if sy > sx + 1e-9 else [obj.yaw, obj.yaw + math.pi / 2]
+    return [a + k * math.pi for a in axes for k in (0, 1)]
+
+
+def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, avoid=(), travel=None,
+                directions=None) -> np.ndarray:
     """The best clear floor point at ``distance`` from the target, seen from ``from_xy``.
 
     Best: short to drive to, and open (clearance counts up to OPENNESS_WEIGHT), so
@@ -73,7 +88,8 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
     route planner; without it, the straight-line distance from ``from_xy`` counts, which
     prefers the side facing the start even when that side cannot be reached.
     When no direction is clear at ``distance``, farther rings are tried up to
-    STAND_DISTANCE_MAX. ``avoid``: stand points already tried (a retry); a point
+    STAND_DISTANCE_MAX. ``directions``: approach headings (rad) allowed (``approach_directions``; a
+    stand point lies opposite its heading); None: every STAND_CANDIDATES direction. ``avoid``: stand points already tried (a retry); a point
     within AVOID_SEPARATION of one is taken only when no other is clear. Raises
     NoStandPoint when every one is blocked: the target cannot be reached at all.
     """
@@ -83,8 +99,9 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
     fallback = None
     for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.02):
         best, best_cost = None, math.inf
-        for k in range(STAND_CANDIDATES):
-            a = 2.0 * math.pi * k / STAND_CANDIDATES
+        angles = ([2.0 * math.pi * k / STAND_CANDIDATES for k in range(STAND_CANDIDATES)] if directions is None
+                  else [a + math.pi for a in directions])
+        for a in angles:
             p = target + ring * np.array([math.cos(a), math.sin(a)])
             if clearance(sc, p) < STAND_CLEARANCE:
                 continue
@@ -155,7 +172,7 @@ def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: flo
     for s in np.linspace(0.0, 1.0, samples):
         T = world_T_base @ tool_pose(q + s * (q_home - q))
         base = (T @ offset)[:3]
-        over = surface.footprint_distance(base[:2]) < obj.radius + SWEEP_MARGIN
+        over = surface.footprint_distance(base[:2]) < obj.footprint_radius + SWEEP_MARGIN
         if over and base[2] < surface.height + SWEEP_MARGIN:
             return True
         tcp = T[:3, 3]  # the fingers swing down as the tool turns toward its home orientation

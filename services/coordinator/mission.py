@@ -187,14 +187,16 @@ class Mission:
             self._grid = grid_from_scenario(self.scenario)
             travel_distances(self._grid, self.scenario.robot.start[:2])
 
-    def _stand_point(self, target_xy, obs: Observation, avoid=()) -> np.ndarray:
+    def _stand_point(self, target_xy, obs: Observation, avoid=(), directions=None) -> np.ndarray:
         """grasping.stand_point, by the way there over the planner's map when stand_by_travel;
-        ``avoid``: the stand points already tried for this task. Raises grasping.NoStandPoint."""
+        ``avoid``: the stand points already tried for this task; ``directions``: the approach
+        headings allowed (a box's faces). Raises grasping.NoStandPoint."""
         if self._grid is None:
-            return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], avoid=avoid)
+            return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], avoid=avoid, directions=directions)
         grid = self._grid
         dist = travel_distances(grid, obs.pose[:2])
-        return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], avoid=avoid, travel=lambda p: dist[grid.cell(p)])
+        return grasping.stand_point(self.scenario, target_xy, obs.pose[:2], avoid=avoid, travel=lambda p: dist[grid.cell(p)],
+                                    directions=directions)
 
     # -- helpers -------------------------------------------------------------
     def _enter(self, phase: str, t: float, reason: str) -> None:
@@ -235,7 +237,7 @@ class Mission:
         obj = self._object()
         grasp_point = obj.position + np.array([0.0, 0.0, self._grasp_height()])
         try:
-            self._stand = self._stand_point(obj.position[:2], obs, self._tried_stands)
+            self._stand = self._stand_point(obj.position[:2], obs, self._tried_stands, grasping.approach_directions(obj))
         except grasping.NoStandPoint as e:
             self._fail(obs, UNREACHABLE, str(e))
             return False
@@ -395,7 +397,7 @@ class Mission:
                 # The joint-space retract (Eq. 33) would carry the object down through its surface's
                 # edge: draw it back beyond the edge first.
                 self._backed_off = True
-                self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.radius, lift=0.0)
+                self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.footprint_radius, lift=0.0)
                 self._enter("lift", obs.t, "the retract would sweep the object through its surface: drawing it back first")
                 return
             if self._plan_place(obs):

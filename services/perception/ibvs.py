@@ -87,19 +87,21 @@ def desired_features(
     standoff: float = PREGRASP_STANDOFF,
     K: np.ndarray | None = None,
     T_tool_camera: np.ndarray | None = None,
+    shape: str = "cylinder",
 ) -> DesiredFeatures:
     """Marker centroid and area seen at the pre-grasp pose, from the band model the camera draws.
 
     The object (radius, height [m]) stands at the origin; the tool is placed at
     ``pregrasp_tool_pose`` (approach along +x, ``standoff`` before the axis) and the marker band's
     visible outline is projected through K and the camera mount. The object height only fixes
-    where the band is, not what it looks like, so any height gives the same features.
+    where the band is, not what it looks like, so any height gives the same features. shape "box":
+    a box object of half width ``radius`` seen square to a face (shared.marker_geometry).
     """
     K = camera_matrix() if K is None else np.asarray(K, dtype=float)
     T_tool_camera = camera_in_tool() if T_tool_camera is None else np.asarray(T_tool_camera, dtype=float)
     base = np.zeros(3)
     T_world_camera = pregrasp_tool_pose(marker_centre(base, height), 0.0, standoff) @ T_tool_camera
-    seen = projected_marker(K, T_world_camera, base, radius, height)
+    seen = projected_marker(K, T_world_camera, base, radius, height, shape)
     depth = float(standoff - T_tool_camera[2, 3])
     return DesiredFeatures(seen.u, seen.v, seen.area, depth, float(standoff))
 

@@ -81,20 +81,21 @@ class Perception(Service):
         camera = ctx.inputs[keys.CAMERA]
         obj = self.target_object(ctx.inputs[keys.PLAN])
         radius = obj.radius if obj is not None else DEFAULT_RADIUS
+        shape = obj.shape if obj is not None else "cylinder"
         name = obj.name if obj is not None else None
         if camera is None or not ctx.fresh(keys.CAMERA):
             self._count("camera_stale")
-            report = not_visible_report(self.desired.get(radius, camera_matrix()))
+            report = not_visible_report(self.desired.get(radius, camera_matrix(), shape))
         else:
             try:
                 K = validate_intrinsics(camera["K"])
-                report = perceive(camera["image"], K, self.desired.get(radius, K), self.config)
+                report = perceive(camera["image"], K, self.desired.get(radius, K, shape), self.config)
                 self._count("visible" if report.detection.visible else "not_visible")
             except PerceptionError as exc:
                 self._count("bad_image")
                 if self.counts["bad_image"] <= 5 or self.counts["bad_image"] % 100 == 0:
                     log.warning("frame dropped (%d so far): %s", self.counts["bad_image"], exc)
-                report = not_visible_report(self.desired.get(radius, camera_matrix()))
+                report = not_visible_report(self.desired.get(radius, camera_matrix(), shape))
         frame_stamp = camera.get("stamp") if camera is not None and ctx.fresh(keys.CAMERA) else None
         self.last_marker = marker_message(report, name, frame_stamp, self.config.servo.max_speed)
         return {

@@ -135,14 +135,14 @@ def telemetry_message(report: MarkerReport) -> dict:
 
 
 class DesiredCache:
-    """Desired features per (object radius, intrinsics): derived once, reused every tick."""
+    """Desired features per (object radius, shape, intrinsics): derived once, reused every tick."""
 
     def __init__(self, standoff: float):
         self.standoff = standoff
         self._cache: dict[tuple, DesiredFeatures] = {}
 
-    def get(self, radius: float, K: np.ndarray) -> DesiredFeatures:
-        key = (round(float(radius), 6), tuple(np.round(np.asarray(K, dtype=float).ravel(), 6)))
+    def get(self, radius: float, K: np.ndarray, shape: str = "cylinder") -> DesiredFeatures:
+        key = (round(float(radius), 6), shape, tuple(np.round(np.asarray(K, dtype=float).ravel(), 6)))
         if key not in self._cache:
-            self._cache[key] = desired_features(radius, standoff=self.standoff, K=K)
+            self._cache[key] = desired_features(radius, standoff=self.standoff, K=K, shape=shape)
         return self._cache[key]
