@@ -379,7 +379,11 @@ class Mission:
             rec.picked, rec.t_picked_s = True, obs.t
             self._tool_target = grasping.lifted(self._tool_target)
             self._backed_off = False
-            self._enter("lift", obs.t, "object held")
+            obj = self._object()
+            marker = obj.position + np.array([0.0, 0.0, self._grasp_height()])
+            off = 100.0 * (obs.tool[:3, :3].T @ (marker - obs.tool[:3, 3]))  # the marker centre in the tool frame
+            self._enter("lift", obs.t, f"object held; its marker centre at {off[0]:+.1f}, {off[1]:+.1f}, {off[2]:+.1f} cm "
+                                       "in the tool frame (x down, z the approach)")
         elif self._since(obs.t) >= CLOSE_TIMEOUT_S:
             self._close = False
             self._retry(obs, "grasp did not hold", GRASP_MISSED)
@@ -448,7 +452,10 @@ class Mission:
             self._place_failed(obs, f"set-down height not reached: {why}")
             return
         self._close = False
-        self._enter("release", obs.t, f"set down: {why}" + (" (contact)" if contact else ""))
+        base = (obs.tool @ np.array([self._grasp_height(), 0.0, 0.0, 1.0]))[:3]
+        off = 100.0 * (base[:2] - np.asarray(self.scenario.tasks[self.task].place[:2], dtype=float))
+        self._enter("release", obs.t, f"set down: {why}" + (" (contact)" if contact else "")
+                    + f"; base by the tool {off[0]:+.1f}, {off[1]:+.1f} cm from the place")
 
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None

@@ -3,15 +3,20 @@
 Each scenario in tests/mission/scenarios/ covers several of the issue's cases (docs/coordinator.md
 "Grasp cases" has the figures):
 
-* short-pair: a 12 cm can and a 10 cm cup side by side on a 0.72 m table, 12 cm in from its
-  edge, both onto a 0.30 m stool (two objects on one table; the second picked beside the first's
-  empty spot, its neighbour already gone);
+* household-table: a 14 cm box (a 5.5 cm square carton, shape "box") 15 cm in from the edge of a
+  0.72 m table between a 12 cm can and a 10 cm cup (12 cm in, 15 cm either side), picked first
+  with both neighbours beside it, then the can and the cup, all onto a 0.40 m box: two objects
+  (three) on one table in the harder order, short objects, a box, an object 15 cm in;
+* tall-deep-shelf: a 30 cm bottle 15 cm in on a 1.0 m shelf, onto a 0.30 m stool;
 * unreachable: a can in the middle of a 2.4 m table, out of reach from every free floor point.
 
-tests/mission/scenarios/tall-deep-shelf.toml (a 30 cm bottle 15 cm in on a 1.0 m shelf, onto a
-0.30 m stool) is not here yet: it is picked and placed within 1.5 cm, but the held bottle and the
-gripper touch the shelf's edge (2-3 cm deep) as the transport starts (docs/coordinator.md, "Grasp
-cases").
+Neither meets every bound yet (strict xfail: each flips to a failure once fixed; docs/coordinator.md,
+"Grasp cases"): in household-table the retract after the carton's lift sweeps the gripper and the
+wrist through the can beside it (3 collisions, the can shoved 16 cm: the simulator's push model);
+tall-deep-shelf places the bottle 2.8-3.9 cm off (the coordinator's own estimate of the base at the
+release is 0.5 cm off; without the map error 2.8 cm, so not the localization). short-pair.toml (the
+cup and the can onto a 0.40 m box) is a subset of household-table. Not covered: a 5 cm cube (it
+needs a top grasp, not implemented).
 """
 
 from __future__ import annotations
@@ -23,12 +28,14 @@ from tests.mission.test_mission_runs import metrics_of, mobman_run
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 CASES = __import__("pathlib").Path(__file__).parent / "scenarios"
-# m: the issue's 2 cm plus the realistic map error (the map is off the world by up to 2 cm,
-# docs/scenarios.md); measured 2.13 cm for the can of short-pair under realistic. The success tolerance is 5 cm.
-PLACE_ERROR_MAX = 0.03
+PLACE_ERROR_MAX = 0.02  # m, the issue's bound (the success tolerance is 5 cm)
+DISTURBED_MAX = 0.01  # m, how far the robot may move an object it is not carrying
 
 
-@pytest.mark.parametrize("name", ["short-pair"])
+@pytest.mark.parametrize("name", [
+    pytest.param("household-table", marks=pytest.mark.xfail(strict=True, reason="the carton's retract sweeps through the can")),
+    pytest.param("tall-deep-shelf", marks=pytest.mark.xfail(strict=True, reason="the bottle is placed 2.8-3.9 cm off")),
+])
 def test_the_case_succeeds_without_collision_within_2_cm(tmp_path, name):
     res = mobman_run(tmp_path, "--scenario", str(CASES / f"{name}.toml"))
     m = metrics_of(tmp_path)
@@ -38,6 +45,10 @@ def test_the_case_succeeds_without_collision_within_2_cm(tmp_path, name):
         assert task["placed"] and task["failure"] is None, task
         assert task["place_error_m"] <= PLACE_ERROR_MAX, task
         assert task["attempts"] >= 1 and task["arrival_to_grasp_s"] is not None
+    for name_, obj in m["objects"].items():
+        assert obj["pushed_m"] <= DISTURBED_MAX, (name_, obj)  # shoved by the robot while it was not held
+        if not obj["picked"]:
+            assert obj["displacement_m"] <= DISTURBED_MAX, (name_, obj)
     clearance = m["min_clearance_m"]
     assert clearance["gripper"] > 0.0 and clearance["arm"] > 0.0 and clearance["held_object"] > 0.0
 
