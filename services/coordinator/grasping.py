@@ -13,7 +13,7 @@ import numpy as np
 
 from shared import robot
 from shared.dynamics.params import PlatformParams
-from shared.kinematics import tool_pose
+from shared.kinematics import joint_frames, tool_pose
 from shared.scenario import Scenario
 
 # Horizontal distance from the platform origin to the grasp point. The stand point
@@ -159,19 +159,45 @@ def support_of(sc: Scenario, base_xyz):
     return None
 
 
-def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: float, samples: int = 24) -> bool:
+def _near_a_neighbour(points: np.ndarray, radii: np.ndarray, neighbours) -> bool:
+    """Whether any sphere (points (P, 3), radii (P,)) comes within SWEEP_MARGIN of a neighbour
+    (an upright cylinder (base (3,), radius, height) round each free object)."""
+    for base, radius, height in neighbours:
+        dh = np.linalg.norm(points[:, :2] - np.asarray(base)[:2], axis=1) - radius - radii - SWEEP_MARGIN
+        dz_low = (np.asarray(base)[2] - SWEEP_MARGIN) - (points[:, 2] + radii)
+        dz_high = points[:, 2] - radii - (np.asarray(base)[2] + height + SWEEP_MARGIN)
+        if np.any((dh < 0.0) & (dz_low < 0.0) & (dz_high < 0.0)):
+            return True
+    return False
+
+
+def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: float, samples: int = 24,
+                           neighbours=()) -> bool:
     """Whether the joint-space retract (Eq. 33: a straight line in joint space to ``q_home``) from
     ``q`` would carry the held object ``obj`` (grasped ``grasp_height`` above its base, tool x
-    down) below the top of the surface it was picked from while still over it."""
+    down) below the top of the surface it was picked from while still over it, or would carry the
+    gripper, the wrist or the held object into one of ``neighbours`` ((base (3,), radius, height) of
+    the other objects standing there: a can 15 cm beside a picked carton was swept 16 cm, issue 19)."""
     surface = support_of(sc, obj.position)
     if surface is None:
         return False
     q, q_home = np.asarray(q, dtype=float), np.asarray(q_home, dtype=float)
     world_T_base = robot.arm_base_in_world(float(pose[0]), float(pose[1]), float(pose[2]))
     offset = np.array([grasp_height, 0.0, 0.0, 1.0])  # the base in the tool frame (sim/gripper.py)
+    held_r = obj.footprint_radius
     for s in np.linspace(0.0, 1.0, samples):
-        T = world_T_base @ tool_pose(q + s * (q_home - q))
+        qs = q + s * (q_home - q)
+        T = world_T_base @ tool_pose(qs)
         base = (T @ offset)[:3]
+        if neighbours:
+            frames = world_T_base @ joint_frames(qs)
+            tcp, flange, wrist = T[:3, 3], frames[7, :3, 3], frames[6, :3, 3]  # LINK_CAPSULES: 6-7 wrist, 7-8 gripper
+            held = (T @ np.array([grasp_height - held_r, 0.0, 0.0, 1.0]))[:3]
+            pts = np.array([tcp, (tcp + flange) / 2.0, flange, (flange + wrist) / 2.0, wrist, held])
+            rw = robot.LINK_CAPSULES[-2][2]
+            rad = np.array([GRIPPER_RADIUS, GRIPPER_RADIUS, rw, rw, rw, held_r])
+            if _near_a_neighbour(pts, rad, neighbours):
+                return True
         over = surface.footprint_distance(base[:2]) < obj.footprint_radius + SWEEP_MARGIN
         if over and base[2] < surface.height + SWEEP_MARGIN:
             return True

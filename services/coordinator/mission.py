@@ -40,6 +40,7 @@ import numpy as np
 
 from services.coordinator import grasping
 from shared import robot
+from shared.geometry import invert
 from shared.planning import GridMap, grid_from_scenario, travel_distances
 from shared.scenario import Scenario
 
@@ -68,6 +69,8 @@ LOWER_TIMEOUT_S = 8.0
 # another stand point instead of dropping the object from height
 RELEASE_HEIGHT_MAX = 0.025
 LOWER_TOL = 0.006  # m, the set-down pose is reached
+NEIGHBOUR_BACKOFF = 0.30  # m, with another object this close on the surface the lifted object is drawn back beyond the edge
+BASE_SHIFT_MAX = 0.05  # m, the largest correction of the set-down pose toward the held base's place (one tick)
 APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
 TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
 STALL_S = 20.0  # approach / transport: no progress this long is a stall (a person may block the way a while)
@@ -167,6 +170,7 @@ class Mission:
     _set_down: np.ndarray | None = None  # the pose that sets the object on the surface (lower's target)
     _close: bool = False
     _backed_off: bool = False
+    _held_offset: np.ndarray | None = None  # (4,) the held base in the tool frame, measured at the grasp
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
     # stand points by the length of the way there over the route planner's map (False: by the
@@ -285,6 +289,7 @@ class Mission:
         self.task += 1
         self._close = False
         self._tried_stands, self._tried_place_stands = [], []
+        self._held_offset = None
         if self.task >= len(self.scenario.tasks):
             self._enter("done", obs.t, reason + "; no task left")
             return
@@ -379,11 +384,14 @@ class Mission:
             rec.picked, rec.t_picked_s = True, obs.t
             self._tool_target = grasping.lifted(self._tool_target)
             self._backed_off = False
-            obj = self._object()
-            marker = obj.position + np.array([0.0, 0.0, self._grasp_height()])
-            off = 100.0 * (obs.tool[:3, :3].T @ (marker - obs.tool[:3, 3]))  # the marker centre in the tool frame
-            self._enter("lift", obs.t, f"object held; its marker centre at {off[0]:+.1f}, {off[1]:+.1f}, {off[2]:+.1f} cm "
-                                       "in the tool frame (x down, z the approach)")
+            # Where the object's base sits in the tool frame, as the tool held it when it closed: a
+            # tool pitched 6 deg at a 1.0 m shelf puts the base of a 30 cm bottle 2 cm ahead along
+            # the approach, and the tool levels at the place (``_base_corrected``): placed 2.3 cm off.
+            # The object stands upright with its marker centre where the servo put the tool centre.
+            self._held_offset = invert(obs.tool) @ np.append(obs.tool[:3, 3] - [0.0, 0.0, self._grasp_height()], 1.0)
+            off = 100.0 * (self._held_offset[:3] - [self._grasp_height(), 0.0, 0.0])
+            self._enter("lift", obs.t, f"object held; its base {off[0]:+.1f}, {off[1]:+.1f}, {off[2]:+.1f} cm from the "
+                                       "nominal grasp in the tool frame (x down, z the approach)")
         elif self._since(obs.t) >= CLOSE_TIMEOUT_S:
             self._close = False
             self._retry(obs, "grasp did not hold", GRASP_MISSED)
@@ -396,16 +404,34 @@ class Mission:
             return
         if dp <= LIFT_TOL or self._since(obs.t) >= LIFT_TIMEOUT_S:
             obj = self._object()
-            if not self._backed_off and obs.q is not None and grasping.retract_sweeps_surface(
-                    self.scenario, obs.pose, obs.q, self.scenario.robot.arm_home, obj, self._grasp_height()):
+            neighbours = self._neighbours()
+            beside = [n for n in neighbours if float(np.linalg.norm(n[0][:2] - obj.position[:2])) <= NEIGHBOUR_BACKOFF
+                      and abs(float(n[0][2]) - float(obj.position[2])) <= 0.01]
+            sweeps = not self._backed_off and obs.q is not None and grasping.retract_sweeps_surface(
+                self.scenario, obs.pose, obs.q, self.scenario.robot.arm_home, obj, self._grasp_height(), neighbours=neighbours)
+            if not self._backed_off and (sweeps or beside):
                 # The joint-space retract (Eq. 33) would carry the object down through its surface's
-                # edge: draw it back beyond the edge first.
+                # edge, or the platform, turning toward the place while the arm retracts, would swing
+                # the gripper into a neighbour (a can 15 cm beside the carton was shoved 16 cm):
+                # draw the object back beyond the edge first.
                 self._backed_off = True
                 self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.footprint_radius, lift=0.0)
-                self._enter("lift", obs.t, "the retract would sweep the object through its surface: drawing it back first")
+                why = ("the retract would sweep the object through its surface" if sweeps else
+                       f"{len(beside)} other object(s) within {100 * NEIGHBOUR_BACKOFF:.0f} cm on the surface")
+                self._enter("lift", obs.t, f"{why}: drawing it back first")
                 return
             if self._plan_place(obs):
                 self._enter("transport", obs.t, "lifted" if dp <= LIFT_TOL else f"lift time-out ({LIFT_TIMEOUT_S} s)")
+
+    def _neighbours(self) -> list[tuple[np.ndarray, float, float]]:
+        """The other objects as (base (3,), footprint radius, height): where the tasks done put them,
+        else where the scenario does."""
+        where = {o.name: o.position for o in self.scenario.objects}
+        for i, rec in enumerate(self.records[:self.task]):
+            if rec.placed:
+                where[self.scenario.tasks[i].pick] = self.scenario.tasks[i].place
+        me = self._object().name
+        return [(np.asarray(where[o.name], dtype=float), o.footprint_radius, o.height) for o in self.scenario.objects if o.name != me]
 
     def _phase_transport(self, obs: Observation) -> None:
         rec = self.records[self.task]
@@ -438,7 +464,8 @@ class Mission:
             self._close = False
             self._fail(obs, GRASP_SLIPPED, "object dropped while lowering it")
             return
-        dp, _ = grasping.pose_distance(obs.tool, self._set_down)
+        self._tool_target = self._base_corrected(obs)
+        dp, _ = grasping.pose_distance(obs.tool, self._tool_target)
         contact = False
         if dp <= LOWER_TOL:
             why = "place height reached"
@@ -452,10 +479,30 @@ class Mission:
             self._place_failed(obs, f"set-down height not reached: {why}")
             return
         self._close = False
-        base = (obs.tool @ np.array([self._grasp_height(), 0.0, 0.0, 1.0]))[:3]
+        base = (obs.tool @ self._held_base())[:3]
         off = 100.0 * (base[:2] - np.asarray(self.scenario.tasks[self.task].place[:2], dtype=float))
         self._enter("release", obs.t, f"set down: {why}" + (" (contact)" if contact else "")
                     + f"; base by the tool {off[0]:+.1f}, {off[1]:+.1f} cm from the place")
+
+    def _held_base(self) -> np.ndarray:
+        """The held object's base (4,) in the tool frame: as measured at the grasp, else nominal."""
+        if self._held_offset is not None:
+            return self._held_offset
+        return np.array([self._grasp_height(), 0.0, 0.0, 1.0])
+
+    def _base_corrected(self, obs: Observation) -> np.ndarray:
+        """The set-down pose moved so that the held object's base (``_held_base``), not the tool
+        centre, comes down PLACE_SET_DOWN over the place: the tool's position now plus the base's
+        error now (at most BASE_SHIFT_MAX); the orientation stays the set-down's."""
+        base = (obs.tool @ self._held_base())[:3]
+        want = np.asarray(self.scenario.tasks[self.task].place, dtype=float) + [0.0, 0.0, grasping.PLACE_SET_DOWN]
+        shift = want - base
+        n = float(np.linalg.norm(shift))
+        if n > BASE_SHIFT_MAX:
+            shift = shift * (BASE_SHIFT_MAX / n)
+        out = self._set_down.copy()
+        out[:3, 3] = obs.tool[:3, 3] + shift
+        return out
 
     def _phase_release(self, obs: Observation) -> None:
         opened = obs.opening >= RELEASE_OPEN_FRACTION * robot.GRIPPER_MAX_OPENING and obs.holding is None
