@@ -70,6 +70,7 @@ LOWER_TIMEOUT_S = 8.0
 RELEASE_HEIGHT_MAX = 0.025
 LOWER_TOL = 0.006  # m, the set-down pose is reached
 NEIGHBOUR_BACKOFF = 0.30  # m, with another object this close on the surface the lifted object is drawn back beyond the edge
+NEIGHBOUR_CLEARANCE = 0.02  # m, and lifted until its base is this far over the tallest of them
 BASE_SHIFT_MAX = 0.05  # m, the largest correction of the set-down pose toward the held base's place (one tick)
 APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
 TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
@@ -382,7 +383,11 @@ class Mission:
         rec = self.records[self.task]
         if obs.holding == rec.pick:
             rec.picked, rec.t_picked_s = True, obs.t
-            self._tool_target = grasping.lifted(self._tool_target)
+            # Over the tops of the objects beside it (+ NEIGHBOUR_CLEARANCE): the transport's first
+            # second, the arm retracting and the platform turning, may swing it toward them.
+            tops = [float(b[0][2]) + b[2] for b in self._beside(self._neighbours())]
+            lift = max([grasping.LIFT_HEIGHT] + [top + NEIGHBOUR_CLEARANCE - float(self._object().position[2]) for top in tops])
+            self._tool_target = grasping.lifted(self._tool_target, lift)
             self._backed_off = False
             # Where the object's base sits in the tool frame, as the tool held it when it closed: a
             # tool pitched 6 deg at a 1.0 m shelf puts the base of a 30 cm bottle 2 cm ahead along
@@ -405,8 +410,7 @@ class Mission:
         if dp <= LIFT_TOL or self._since(obs.t) >= LIFT_TIMEOUT_S:
             obj = self._object()
             neighbours = self._neighbours()
-            beside = [n for n in neighbours if float(np.linalg.norm(n[0][:2] - obj.position[:2])) <= NEIGHBOUR_BACKOFF
-                      and abs(float(n[0][2]) - float(obj.position[2])) <= 0.01]
+            beside = self._beside(neighbours)
             sweeps = not self._backed_off and obs.q is not None and grasping.retract_sweeps_surface(
                 self.scenario, obs.pose, obs.q, self.scenario.robot.arm_home, obj, self._grasp_height(), neighbours=neighbours)
             if not self._backed_off and (sweeps or beside):
@@ -432,6 +436,12 @@ class Mission:
                 where[self.scenario.tasks[i].pick] = self.scenario.tasks[i].place
         me = self._object().name
         return [(np.asarray(where[o.name], dtype=float), o.footprint_radius, o.height) for o in self.scenario.objects if o.name != me]
+
+    def _beside(self, neighbours) -> list[tuple[np.ndarray, float, float]]:
+        """The neighbours standing within NEIGHBOUR_BACKOFF of the task's object, on its surface."""
+        pos = self._object().position
+        return [n for n in neighbours if float(np.linalg.norm(n[0][:2] - pos[:2])) <= NEIGHBOUR_BACKOFF
+                and abs(float(n[0][2]) - float(pos[2])) <= 0.01]
 
     def _phase_transport(self, obs: Observation) -> None:
         rec = self.records[self.task]

@@ -10,13 +10,10 @@ Each scenario in tests/mission/scenarios/ covers several of the issue's cases (d
 * tall-deep-shelf: a 30 cm bottle 15 cm in on a 1.0 m shelf, onto a 0.30 m stool;
 * unreachable: a can in the middle of a 2.4 m table, out of reach from every free floor point.
 
-Neither meets every bound yet (strict xfail: each flips to a failure once fixed; docs/coordinator.md,
-"Grasp cases"): in household-table the retract after the carton's lift sweeps the gripper and the
-wrist through the can beside it (3 collisions, the can shoved 16 cm: the simulator's push model);
-tall-deep-shelf places the bottle 2.8-3.9 cm off (the coordinator's own estimate of the base at the
-release is 0.5 cm off; without the map error 2.8 cm, so not the localization). short-pair.toml (the
-cup and the can onto a 0.40 m box) is a subset of household-table. Not covered: a 5 cm cube (it
-needs a top grasp, not implemented).
+Measured (docs/coordinator.md, "Grasp cases"): household-table places 0.2 / 0.4 / 0.1 cm, nothing
+pushed; tall-deep-shelf 1.2 cm (3.2 cm with the realistic map: its pose error at the release is
+2.8 cm). short-pair.toml (the cup and the can onto a 0.40 m box) is a subset of household-table
+and not run here. Not covered: a 5 cm cube (it needs a top grasp: not implemented).
 """
 
 from __future__ import annotations
@@ -32,10 +29,7 @@ PLACE_ERROR_MAX = 0.02  # m, the issue's bound (the success tolerance is 5 cm)
 DISTURBED_MAX = 0.01  # m, how far the robot may move an object it is not carrying
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param("household-table", marks=pytest.mark.xfail(strict=True, reason="the carton's retract sweeps through the can")),
-    pytest.param("tall-deep-shelf", marks=pytest.mark.xfail(strict=True, reason="the bottle is placed 2.8-3.9 cm off")),
-])
+@pytest.mark.parametrize("name", ["household-table", "tall-deep-shelf"])
 def test_the_case_succeeds_without_collision_within_2_cm(tmp_path, name):
     res = mobman_run(tmp_path, "--scenario", str(CASES / f"{name}.toml"))
     m = metrics_of(tmp_path)
