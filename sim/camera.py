@@ -372,8 +372,8 @@ def _draw_object(frame: _Frame, base: np.ndarray, radius: float, height: float) 
 
 def _draw_quad(frame: _Frame, corner: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray, colour) -> None:
     """A flat parallelogram (corner + s edge_a + r edge_b, s, r in [0, 1)), ray-cast per pixel like
-    the cylinders: a pixel is the face's when its centre's ray hits inside it, so the marker's
-    pixel count is an unbiased estimate of its area (``fillPoly`` also takes the boundary pixels)."""
+    the cylinders: a pixel is the face's when its centre's ray hits inside it (``fillPoly`` also
+    takes the boundary pixels: a box's band came out 7 % larger than its model, ray-cast 4 %)."""
     quad = np.array([corner, corner + edge_a, corner + edge_a + edge_b, corner + edge_b])
     normal = np.cross(edge_a, edge_b)
     normal = normal / np.linalg.norm(normal)
