@@ -11,7 +11,7 @@ Each scenario in tests/mission/scenarios/ covers several of the issue's cases (d
 * unreachable: a can in the middle of a 2.4 m table, out of reach from every free floor point.
 
 Measured (docs/coordinator.md, "Grasp cases"): household-table places 0.2 / 0.4 / 0.1 cm, nothing
-pushed; tall-deep-shelf 1.2 cm (3.2 cm with the realistic map: its pose error at the release is
+pushed; tall-deep-shelf 1.2 cm (3.0 cm with the realistic map: its pose error at the release is
 2.8 cm). short-pair.toml (the cup and the can onto a 0.40 m box) is a subset of household-table
 and not run here. Not covered: a 5 cm cube (it needs a top grasp: not implemented).
 """
