@@ -30,6 +30,7 @@ GRASP_ZONE = robot.GRIPPER_MAX_OPENING / 2.0 + robot.GRIPPER_TOLERANCE  # m
 MOVER_YIELD_GAP = 0.10  # m
 PLATFORM_BODY = "platform_body"  # the thing an arm link touches inside the platform's own body
 HELD_PART = "held_object"  # the part name of the held object in contacts and collision events
+PUSH_SUPPORT_TOLERANCE = 0.01  # m, a free object this close over a surface (or the floor) stands on it and can be pushed
 
 
 def _finger_yaw(T_world_tool: np.ndarray) -> float:
@@ -412,6 +413,7 @@ class World:
 
     def _push_objects(self, free, skip, points, radii, capsule, held_samples) -> None:
         """The robot shoves the free objects it cuts into: each one (``free``: collisions.Cylinder)
+        standing on a surface or the floor (within PUSH_SUPPORT_TOLERANCE)
         penetrated by an arm link, the gripper (but the object in its mouth, ``skip``) or the held
         object is moved sideways out of the deepest penetration, and falls to the surface under it
         if it leaves its own. The contact has already counted as a collision (``_update_contacts``);
@@ -427,8 +429,10 @@ class World:
             if amount <= 0.0:
                 continue
             pos = self.objects[cyl.name].copy()
-            pos[:2] += push
             surfaces: list = [(lambda p, ob=ob: ob.footprint_distance(p), ob.height) for ob in self.scenario.obstacles]
+            if abs(gripper_model.resting_height(pos[:2], float(pos[2]), surfaces) - pos[2]) > PUSH_SUPPORT_TOLERANCE:
+                continue  # not standing on anything (a scenario may start an object in the air): nothing to slide on
+            pos[:2] += push
             pos[2] = gripper_model.resting_height(pos[:2], float(pos[2]), surfaces)
             self.objects[cyl.name] = pos
             self.pushed[cyl.name] += amount

@@ -8,7 +8,7 @@ import pytest
 from services.perception.detect import detect_marker
 from services.perception.ibvs import desired_features
 from shared import robot
-from shared.scenario import ScenarioError
+from shared.scenario import ScenarioError, parse_scenario
 from sim import collisions
 from sim import gripper as gripper_model
 from sim.camera import render_camera
@@ -93,17 +93,30 @@ def test_the_sphere_sample_pushes_a_box_out_of_its_deepest_penetration():
 
 
 def test_an_arm_link_cutting_into_a_free_box_is_a_collision_and_shoves_it():
-    sc = build(with_carton())
-    world = World.from_scenario(sc)
-    _, points, radii, index = world._arm_samples()
+    _, points, radii, index = World.from_scenario(build(with_carton()))._arm_samples()
     k = int(np.nonzero(index == 4)[0][0])  # a sample on a link, far from the tool centre
     p, r = points[k], radii[k]
-    # The box's near face (x - 2.5 cm) 1 cm inside that link's capsule, the box's middle at its height.
-    world.objects["carton"] = np.array([p[0] + 0.025 + r - 0.01, p[1], p[2] - 0.06])
+    # The box's near face (x - 2.5 cm) 1 cm inside that link's capsule, the box's middle at its
+    # height, standing on a pedestal (a free object is pushed only where it stands on something).
+    at = [float(p[0] + 0.025 + r - 0.01), float(p[1]), float(p[2] - 0.06)]
+    data = with_carton(position=[at[0] + 1.0, at[1], 0.0])  # loaded clear of the arm, then put there
+    data["obstacles"].append({"shape": "box", "center": [at[0] + 0.02, at[1]], "size": [0.06, 0.06], "height": at[2]})
+    world = World.from_scenario(parse_scenario(data, "<test>"))  # the pedestal stands inside the footprint: not validated
+    world.objects["carton"] = np.array(at)
     world.step(Commands(qd=np.zeros(7), wheels=(0.0, 0.0)), DT)
     events = [e for e in world.drain_events() if e["kind"] == "collision"]
-    assert ("object:carton" in [e["with"] for e in events]), events
+    assert "object:carton" in [e["with"] for e in events], events
     assert world.pushed["carton"] >= 0.0095  # at least the 1 cm it was cut into
-    moved = world.objects["carton"][:2] - [p[0] + 0.025 + r - 0.01, p[1]]
+    moved = world.objects["carton"][:2] - at[:2]
     assert float(np.linalg.norm(moved)) == pytest.approx(world.pushed["carton"])
     assert moved[0] > 0.0  # away from the link
+
+
+def test_a_free_object_in_the_air_is_not_pushed():
+    world = World.from_scenario(build(with_carton()))
+    _, points, radii, index = world._arm_samples()
+    k = int(np.nonzero(index == 4)[0][0])
+    at = np.array([points[k][0] + 0.025 + radii[k] - 0.01, points[k][1], points[k][2] - 0.06])
+    world.objects["carton"] = at.copy()  # nothing under it: a scenario may start an object in the air
+    world.step(Commands(qd=np.zeros(7), wheels=(0.0, 0.0)), DT)
+    assert world.pushed["carton"] == 0.0 and np.array_equal(world.objects["carton"], at)
