@@ -338,7 +338,7 @@ def objects_scene(scenario: Scenario, stamp: float, objects: dict | None, movers
         pos = np.asarray(o.position, float)
         if objects and isinstance(objects.get(o.name), (list, tuple)) and len(objects[o.name]) == 3:
             pos = np.asarray(objects[o.name], float)
-        band_z = pos[2] + robot.marker_height(o.height) - robot.MARKER_BAND_HEIGHT / 2.0
+        band_z = pos[2] + o.grasp_height - robot.MARKER_BAND_HEIGHT / 2.0
         body = _cylinder(pos[0], pos[1], pos[2], o.radius, o.height, OBJECT_RGBA)
         band = _cylinder(pos[0], pos[1], band_z, o.radius * 1.02, robot.MARKER_BAND_HEIGHT, MARKER_RGBA)
         entities.append(_entity(ts, WORLD, f"object/{o.name}", cylinders=[body, band],

@@ -33,10 +33,11 @@ class ImagePolygonStats(NamedTuple):
     v: float
 
 
-def marker_centre(base, height: float) -> np.ndarray:
-    """Marker centre (3,) in the world: on the object's axis at band mid-height (the grasp point)."""
+def marker_centre(base, height: float, marker: float | None = None) -> np.ndarray:
+    """Marker centre (3,) in the world: on the object's axis at band mid-height (the grasp point),
+    ``marker`` above the base (a scenario object's ``marker_height``), else ``marker_height(height)``."""
     base = np.asarray(base, dtype=float)
-    return base + np.array([0.0, 0.0, marker_height(height)])
+    return base + np.array([0.0, 0.0, marker_height(height) if marker is None else float(marker)])
 
 
 def visible_arc_angles(axis_xy, radius: float, eye_xy, samples: int = ARC_SAMPLES) -> np.ndarray:

@@ -159,6 +159,13 @@ class GraspObject:
     shape: str = "cylinder"
     size: np.ndarray = field(default_factory=lambda: np.zeros(2))
     yaw: float = 0.0
+    marker: float | None = None  # m above the base: the marker band's centre, the side-grasp point (None: the rule)
+
+    @property
+    def grasp_height(self) -> float:
+        """Height (m) of the marker band's centre over the base: where the object is side-grasped.
+        The scenario's ``marker_height``, else ``shared.robot.marker_height(height)``."""
+        return robot.marker_height(self.height) if self.marker is None else float(self.marker)
 
     @property
     def footprint_radius(self) -> float:
@@ -410,16 +417,20 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         if any(o.name == name for o in objects):
             raise r.fail(p + "name", f"duplicate object name {name!r}")
         position, height = r.vector(t, "position", p, 3), r.number(t, "height", p, positive=True)
+        marker = r.number(t, "marker_height", p, default=None) if "marker_height" in t else None
+        if marker is not None and not (robot.MARKER_BAND_HEIGHT / 2.0 <= marker <= height - robot.MARKER_BAND_HEIGHT / 2.0):
+            raise r.fail(p + "marker_height", f"the {robot.MARKER_BAND_HEIGHT} m band must lie on the object: "
+                         f"{robot.MARKER_BAND_HEIGHT / 2.0:.3f} <= marker_height <= height - {robot.MARKER_BAND_HEIGHT / 2.0:.3f}, got {marker}")
         if shape == "cylinder":
-            r.no_unknown(t, p, {"name", "shape", "position", "radius", "height"})
-            objects.append(GraspObject(name, position, r.number(t, "radius", p, positive=True), height))
+            r.no_unknown(t, p, {"name", "shape", "position", "radius", "height", "marker_height"})
+            objects.append(GraspObject(name, position, r.number(t, "radius", p, positive=True), height, marker=marker))
         elif shape == "box":
-            r.no_unknown(t, p, {"name", "shape", "position", "size", "yaw", "height"})
+            r.no_unknown(t, p, {"name", "shape", "position", "size", "yaw", "height", "marker_height"})
             size = r.vector(t, "size", p, 2)
             if np.any(size <= 0.0):
                 raise r.fail(p + "size", f"both sides must be > 0, got {size.tolist()}")
             objects.append(GraspObject(name, position, float(size.min()) / 2.0, height, shape="box", size=size,
-                                       yaw=r.number(t, "yaw", p, default=0.0)))
+                                       yaw=r.number(t, "yaw", p, default=0.0), marker=marker))
         else:
             raise r.fail(p + "shape", f"expected \"cylinder\" or \"box\", got {shape!r}")
 

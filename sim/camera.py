@@ -11,7 +11,7 @@ What is drawn (docs/perception.md has the colours and why):
   place box;
 * circle obstacles as shaded vertical cylinders (pillars);
 * graspable objects as bluish cylinders (or, shape "box", bluish boxes) with a white cap (top) and the **green marker band**
-  (``shared.robot.MARKER_BAND_HEIGHT`` high, centred ``shared.robot.marker_height(height)``
+  (``shared.robot.MARKER_BAND_HEIGHT`` high, centred ``GraspObject.grasp_height`` (default ``shared.robot.marker_height(height)``)
   above the base), whose outline comes from ``shared.marker_geometry`` — the model
   perception derives its desired features from;
 * a slight optical blur and Gaussian pixel noise from the caller's seeded generator.
@@ -356,12 +356,12 @@ def _horizontal_distance(frame: _Frame, axis_xy) -> float:
     return float(np.hypot(*(frame.eye[:2] - np.asarray(axis_xy, dtype=float))))
 
 
-def _draw_object(frame: _Frame, base: np.ndarray, radius: float, height: float) -> None:
+def _draw_object(frame: _Frame, base: np.ndarray, radius: float, height: float, marker: float | None = None) -> None:
     """A graspable object: body below and above the green band, the band, the cap."""
     axis_xy = base[:2]
     if _horizontal_distance(frame, axis_xy) <= radius * 1.001:
         return  # the camera is inside the object (a collision); nothing sensible to draw
-    centre_z = marker_centre(base, height)[2]
+    centre_z = marker_centre(base, height, marker)[2]
     band_low, band_high = centre_z - MARKER_BAND_HEIGHT / 2.0, centre_z + MARKER_BAND_HEIGHT / 2.0
     top = base[2] + height
     band_low, band_high = max(band_low, base[2]), min(band_high, top)
@@ -394,13 +394,13 @@ def _draw_quad(frame: _Frame, corner: np.ndarray, edge_a: np.ndarray, edge_b: np
     frame.draw(region, inside, t, _shade(colour, normal))
 
 
-def _draw_box_object(frame: _Frame, base: np.ndarray, size, yaw: float, height: float) -> None:
+def _draw_box_object(frame: _Frame, base: np.ndarray, size, yaw: float, height: float, marker: float | None = None) -> None:
     """A box object (shape "box"): its visible sides, each split into body, green band and body,
     and its top in the cap colour."""
     c, s = math.cos(yaw), math.sin(yaw)
     hx, hy = float(size[0]) / 2.0, float(size[1]) / 2.0
     corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, -s], [s, c]]).T + base[:2]
-    centre_z = marker_centre(base, height)[2]
+    centre_z = marker_centre(base, height, marker)[2]
     top = base[2] + height
     band_low = max(centre_z - MARKER_BAND_HEIGHT / 2.0, base[2])
     band_high = min(centre_z + MARKER_BAND_HEIGHT / 2.0, top)
@@ -456,9 +456,9 @@ def render_camera(
         base = np.asarray(object_positions.get(obj.name, obj.position), dtype=float)
         if obj.shape == "box":
             yaw = (object_yaws or {}).get(obj.name, obj.yaw)
-            _draw_box_object(frame, base, obj.size, float(yaw), float(obj.height))
+            _draw_box_object(frame, base, obj.size, float(yaw), float(obj.height), obj.grasp_height)
         else:
-            _draw_object(frame, base, float(obj.radius), float(obj.height))
+            _draw_object(frame, base, float(obj.radius), float(obj.height), obj.grasp_height)
     image = frame.image
     if brightness != 1.0:
         image *= np.float32(brightness)

@@ -23,7 +23,7 @@ from services.arm_control.step import (
     initial_state,
     ramp_to_stop,
 )
-from shared import keys, kinematics, processes, robot
+from shared import keys, kinematics, processes
 from shared.ik import SOLVERS
 from shared.runtime import Input, Service, StepContext
 from shared.visual_servo import PoseHistory, compensated_offset, servo_law
@@ -58,7 +58,7 @@ def held_point(scenario, gripper: dict | None) -> np.ndarray | None:
     except (KeyError, ValueError):
         return None  # not a scenario object: nothing known about its size
     r = obj.footprint_radius  # a box: its half diagonal
-    return np.array([robot.marker_height(obj.height) - r, 0.0, 0.0, r])
+    return np.array([obj.grasp_height - r, 0.0, 0.0, r])
 
 
 def servo_twist_now(marker: dict, history: PoseHistory) -> np.ndarray | None:

@@ -234,7 +234,7 @@ class Mission:
         return self.scenario.object(self.scenario.tasks[self.task].pick)
 
     def _grasp_height(self) -> float:
-        return robot.marker_height(self._object().height)
+        return self._object().grasp_height
 
     def _plan_pick(self, obs: Observation) -> bool:
         """Stand point, grasp and pre-grasp for the task's object, from a stand point not tried yet

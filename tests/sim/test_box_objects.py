@@ -35,6 +35,15 @@ def test_a_box_object_loads_with_its_sides_and_a_cylinder_stays_the_default():
     assert build(base_dict()).object("bottle").shape == "cylinder"
 
 
+def test_the_marker_s_place_is_the_scenario_object_s():
+    carton = build(with_carton(marker_height=0.05)).object("carton")
+    assert carton.grasp_height == 0.05
+    assert build(with_carton()).object("carton").grasp_height == robot.marker_height(0.12)  # the rule: 7.5 cm
+    with pytest.raises(ScenarioError) as err:
+        build(with_carton(marker_height=0.11))  # the 4 cm band would stick out over the 12 cm top
+    assert err.value.field == "objects[0].marker_height"
+
+
 @pytest.mark.parametrize("change, field", [
     ({"size": [0.08, 0.09]}, "objects[0].size"),  # both sides wider than the stroke: never graspable
     ({"size": [0.05, -0.01]}, "objects[0].size"),
@@ -72,10 +81,11 @@ def test_the_fingers_close_on_a_box_across_the_face_they_approach():
     assert state.holding == "carton" and state.opening == pytest.approx(0.06)
 
 
-def test_a_box_object_is_drawn_with_its_green_band():
-    sc = build(with_carton())
+@pytest.mark.parametrize("marker", [None, 0.05])
+def test_a_box_object_is_drawn_with_its_green_band(marker):
+    sc = build(with_carton() if marker is None else with_carton(marker_height=marker))
     carton = sc.object("carton")
-    centre = carton.position + [0.0, 0.0, robot.marker_height(carton.height)]
+    centre = carton.position + [0.0, 0.0, carton.grasp_height]
     T_tool = tool_at(centre - [0.0, robot.PREGRASP_STANDOFF, 0.0], math.pi / 2)
     seen = detect_marker(render_camera(sc, {}, T_tool @ robot.camera_in_tool()))
     want = desired_features(carton.radius, carton.height, shape="box")
