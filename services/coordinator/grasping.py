@@ -13,7 +13,7 @@ import numpy as np
 
 from shared import robot
 from shared.dynamics.params import PlatformParams
-from shared.kinematics import tool_pose
+from shared.kinematics import joint_frames, tool_pose
 from shared.scenario import Scenario
 
 # Horizontal distance from the platform origin to the grasp point. The stand point
@@ -64,7 +64,22 @@ def clearance(sc: Scenario, p_xy, ignore_around=None) -> float:
     return best
 
 
-def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, avoid=(), travel=None) -> np.ndarray:
+def approach_directions(obj) -> list[float] | None:
+    """The approach headings (rad, world) a grasp of ``obj`` may come from; None: any.
+
+    A cylinder is as wide from every side. A box (shape "box") is approached square to a face, and
+    to one whose width across the fingers (tool y) is the narrower side (2 ``radius``): along its
+    longer side's axis, from either end (both axes for a square). The camera then sees that face
+    face-on, as the servo's desired features assume (shared/marker_geometry.py face_band_outline)."""
+    if getattr(obj, "shape", "cylinder") != "box":
+        return None
+    sx, sy = float(obj.size[0]), float(obj.size[1])
+    axes = [obj.yaw] if sx > sy + 1e-9 else [obj.yaw + math.pi / 2] if sy > sx + 1e-9 else [obj.yaw, obj.yaw + math.pi / 2]
+    return [a + k * math.pi for a in axes for k in (0, 1)]
+
+
+def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTANCE, avoid=(), travel=None,
+                directions=None) -> np.ndarray:
     """The best clear floor point at ``distance`` from the target, seen from ``from_xy``.
 
     Best: short to drive to, and open (clearance counts up to OPENNESS_WEIGHT), so
@@ -73,7 +88,8 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
     route planner; without it, the straight-line distance from ``from_xy`` counts, which
     prefers the side facing the start even when that side cannot be reached.
     When no direction is clear at ``distance``, farther rings are tried up to
-    STAND_DISTANCE_MAX. ``avoid``: stand points already tried (a retry); a point
+    STAND_DISTANCE_MAX. ``directions``: approach headings (rad) allowed (``approach_directions``; a
+    stand point lies opposite its heading); None: every STAND_CANDIDATES direction. ``avoid``: stand points already tried (a retry); a point
     within AVOID_SEPARATION of one is taken only when no other is clear. Raises
     NoStandPoint when every one is blocked: the target cannot be reached at all.
     """
@@ -83,8 +99,9 @@ def stand_point(sc: Scenario, target_xy, from_xy, distance: float = STAND_DISTAN
     fallback = None
     for ring in np.arange(distance, STAND_DISTANCE_MAX + 1e-9, 0.02):
         best, best_cost = None, math.inf
-        for k in range(STAND_CANDIDATES):
-            a = 2.0 * math.pi * k / STAND_CANDIDATES
+        angles = ([2.0 * math.pi * k / STAND_CANDIDATES for k in range(STAND_CANDIDATES)] if directions is None
+                  else [a + math.pi for a in directions])
+        for a in angles:
             p = target + ring * np.array([math.cos(a), math.sin(a)])
             if clearance(sc, p) < STAND_CLEARANCE:
                 continue
@@ -142,20 +159,46 @@ def support_of(sc: Scenario, base_xyz):
     return None
 
 
-def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: float, samples: int = 24) -> bool:
+def _near_a_neighbour(points: np.ndarray, radii: np.ndarray, neighbours) -> bool:
+    """Whether any sphere (points (P, 3), radii (P,)) comes within SWEEP_MARGIN of a neighbour
+    (an upright cylinder (base (3,), radius, height) round each free object)."""
+    for base, radius, height in neighbours:
+        dh = np.linalg.norm(points[:, :2] - np.asarray(base)[:2], axis=1) - radius - radii - SWEEP_MARGIN
+        dz_low = (np.asarray(base)[2] - SWEEP_MARGIN) - (points[:, 2] + radii)
+        dz_high = points[:, 2] - radii - (np.asarray(base)[2] + height + SWEEP_MARGIN)
+        if np.any((dh < 0.0) & (dz_low < 0.0) & (dz_high < 0.0)):
+            return True
+    return False
+
+
+def retract_sweeps_surface(sc: Scenario, pose, q, q_home, obj, grasp_height: float, samples: int = 24,
+                           neighbours=()) -> bool:
     """Whether the joint-space retract (Eq. 33: a straight line in joint space to ``q_home``) from
     ``q`` would carry the held object ``obj`` (grasped ``grasp_height`` above its base, tool x
-    down) below the top of the surface it was picked from while still over it."""
+    down) below the top of the surface it was picked from while still over it, or would carry the
+    gripper, the wrist or the held object into one of ``neighbours`` ((base (3,), radius, height) of
+    the other objects standing there: a can 15 cm beside a picked carton was swept 16 cm, issue 19)."""
     surface = support_of(sc, obj.position)
     if surface is None:
         return False
     q, q_home = np.asarray(q, dtype=float), np.asarray(q_home, dtype=float)
     world_T_base = robot.arm_base_in_world(float(pose[0]), float(pose[1]), float(pose[2]))
     offset = np.array([grasp_height, 0.0, 0.0, 1.0])  # the base in the tool frame (sim/gripper.py)
+    held_r = obj.footprint_radius
     for s in np.linspace(0.0, 1.0, samples):
-        T = world_T_base @ tool_pose(q + s * (q_home - q))
+        qs = q + s * (q_home - q)
+        T = world_T_base @ tool_pose(qs)
         base = (T @ offset)[:3]
-        over = surface.footprint_distance(base[:2]) < obj.radius + SWEEP_MARGIN
+        if neighbours:
+            frames = world_T_base @ joint_frames(qs)
+            tcp, flange, wrist = T[:3, 3], frames[7, :3, 3], frames[6, :3, 3]  # LINK_CAPSULES: 6-7 wrist, 7-8 gripper
+            held = (T @ np.array([grasp_height - held_r, 0.0, 0.0, 1.0]))[:3]
+            pts = np.array([tcp, (tcp + flange) / 2.0, flange, (flange + wrist) / 2.0, wrist, held])
+            rw = robot.LINK_CAPSULES[-2][2]
+            rad = np.array([GRIPPER_RADIUS, GRIPPER_RADIUS, rw, rw, rw, held_r])
+            if _near_a_neighbour(pts, rad, neighbours):
+                return True
+        over = surface.footprint_distance(base[:2]) < obj.footprint_radius + SWEEP_MARGIN
         if over and base[2] < surface.height + SWEEP_MARGIN:
             return True
         tcp = T[:3, 3]  # the fingers swing down as the tool turns toward its home orientation
