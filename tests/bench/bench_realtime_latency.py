@@ -9,6 +9,10 @@ of the run's router, for every tick k of ``--seconds`` wall seconds after the fi
 
 * clock(k) -> the first ``state/pose`` of tick k (localization), ``coord/plan`` of tick k
   (coordinator), ``cmd/wheels`` of tick k (platform_control) and ``cmd/arm`` of tick k;
+In ``timer`` mode a service stamps its outputs with the last clock it saw, whatever inputs it used,
+so "stamped with tick k" there says when, not what it answered; in ``clock`` mode an output of tick
+k was computed from the inputs of tick k (or k - lag).
+
 * the path's own cost in the same run: one bus hop (a second client session of this process
   publishing to the first through the router: pub -> router -> sub) and each service's step
   compute p50 from ``health/<svc>``. ``cmd/wheels`` sits 4 hops from the clock
@@ -128,7 +132,7 @@ def main() -> int:
         for trigger in ("clock", "timer"):
             r = one_run(trigger, args.seconds, tmp)
             results.append(r)
-            hop = pct(r["hop"], 50)
+            hop = pct(r["hop"], 50) * 1e3  # ms
             path = 4 * hop + sum(r["compute"].values())
             print(f"  {trigger:5s} {r['ticks']:4d} ticks  one hop p50 {hop:.2f} ms  path cost (4 hops + steps "
                   f"{'+'.join(f'{v:.2f}' for v in r['compute'].values())} ms) {path:.2f} ms", flush=True)
