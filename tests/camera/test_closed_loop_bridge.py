@@ -79,6 +79,9 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
         wait_until(lambda: all(alive.get(n) for n in ("sim", "camera", "perception", "arm_control")), 150,
                    what="sim, camera, perception and arm_control alive")  # imports are slow on a loaded machine
         result = driver.run(max_sim_s=10.0, hold_s=1.0, wall_timeout_s=700.0)
+        # The bridge's last report while the loop ran (1 Hz): once the driver stops answering, no
+        # frame comes and the bridge rightly reports itself stalled 0.5 s later.
+        health_in_run = dict(health)
         for module, proc in procs.items():
             assert proc.proc.poll() is None, f"{module} died:\n{proc.output()[-2000:]}"
         first = result.history[0]
@@ -92,8 +95,8 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
         with driver.lock:
             seen = [m["visible"] for t, m in sorted(driver.markers.items())[-20:]]
         assert all(seen), seen  # the marker seen through the bridge, tick after tick
-        wait_until(lambda: health.get("frames_published", 0) > 50, 5, what="camera health")
-        assert health["stalled"] == 0 and health["bad_frames"] == 0
+        assert health_in_run.get("frames_published", 0) > 30, health_in_run
+        assert health_in_run["stalled"] == 0 and health_in_run["bad_frames"] == 0, health_in_run
         # The camera freezes (the same image again every tick): stalled, nothing stale, marker unseen.
         emulator.inject("freeze")
         wait_until(lambda: health.get("stalled") == 1, 15, what="camera stalled in health")
