@@ -40,8 +40,8 @@ sys.path.insert(0, str(ROOT))
 from mcap.reader import make_reader  # noqa: E402
 
 from shared import foxglove_convert as fc  # noqa: E402
-from shared.commands.view import lower_priority  # noqa: E402
 from shared.bus import Bus, BusSettings  # noqa: E402
+from shared.commands.view import lower_priority  # noqa: E402
 from tests.conftest import free_port, wait_port  # noqa: E402
 from tests.viewer.foxglove_ws import watch  # noqa: E402
 
@@ -114,6 +114,9 @@ def main() -> int:
     ap.add_argument("--cycles", type=int, default=4, help="OFF/ON cycles (fewer when the mission ends first)")
     ap.add_argument("--realtime", action="store_true",
                     help="run in real time (20 Hz) and measure the loop as the delay from each tick's clock to its cmd/wheels")
+    ap.add_argument("--no-camera-client", action="store_true",
+                    help="the client subscribes to every channel but the camera's image and calibration (then the viewer "
+                    "does not take sensor/camera from Zenoh at all)")
     ap.add_argument("--scenario", default=str(ROOT / "shared/scenarios/two-tasks.toml"),
                     help="the mission to run; the longest bundled one by default, so that a quiet machine fits the cycles")
     args = ap.parse_args()
@@ -194,7 +197,9 @@ def main() -> int:
 
                 sampler = threading.Thread(target=sample_cpu, daemon=True)
                 sampler.start()  # from the viewer's start: its CPU with a client subscribed to everything
-                got = watch(vport, fc.TOPICS, args.phase, wait_channels=fc.TOPICS, timeout=120,
+                topics = tuple(t for t in fc.TOPICS if not (args.no_camera_client and t.startswith("/camera/")
+                                                            and t != "/camera/annotations"))
+                got = watch(vport, topics, args.phase, wait_channels=fc.TOPICS, timeout=120,
                             on_subscribed=lambda marks=marks: marks.append(cpu_snapshot(procs)))
                 stop_cpu.set()
                 sampler.join()
