@@ -47,10 +47,8 @@ def bus_on(hub: MemoryHub, name: str) -> Bus:
     return Bus(BusSettings(robot="mem"), name=name, transport=hub.transport())
 
 
-@pytest.fixture
-def running(hub):
-    """An Echo service on its own thread, in lockstep, with a 0.3 s lockstep timeout."""
-    settings = Settings(name="echo", bus=BusSettings(robot="mem"), lockstep_timeout=0.3)
+def echo_running(hub: MemoryHub, settings: Settings):
+    """An Echo service with ``settings`` on its own thread: yields (service, node), then stops it."""
     service = Echo(settings)
     node = Node(settings, install_signals=False, announce=False, bus_factory=lambda s, n: bus_on(hub, n))
     node.__enter__()
@@ -62,6 +60,12 @@ def running(hub):
     node.stopping.set()
     thread.join(5)
     node.__exit__(None, None, None)
+
+
+@pytest.fixture
+def running(hub):
+    """An Echo service on its own thread, in lockstep, with a 0.3 s lockstep timeout."""
+    yield from echo_running(hub, Settings(name="echo", bus=BusSettings(robot="mem"), lockstep_timeout=0.3))
 
 
 def test_key_expressions_match_as_zenoh_does():
@@ -179,18 +183,7 @@ def test_a_backwards_clock_resets_a_service_only_when_the_simulator_restarted(hu
 def running_realtime(hub):
     """An Echo service in real time at 1 Hz: a 0.6 s input wait after each clock, 2 s without a clock
     before the free-running timer takes over (long, so that a loaded machine cannot blur the cases)."""
-    settings = Settings(name="echo", bus=BusSettings(robot="mem"), time_mode="realtime", rate=1.0)
-    service = Echo(settings)
-    node = Node(settings, install_signals=False, announce=False, bus_factory=lambda s, n: bus_on(hub, n))
-    node.__enter__()
-    service.activate(node)
-    node.announce()
-    thread = threading.Thread(target=service.run, args=(node,), daemon=True)
-    thread.start()
-    yield service, node
-    node.stopping.set()
-    thread.join(5)
-    node.__exit__(None, None, None)
+    yield from echo_running(hub, Settings(name="echo", bus=BusSettings(robot="mem"), time_mode="realtime", rate=1.0))
 
 
 def ticked(service: Echo) -> list[StepContext]:
