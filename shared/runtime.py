@@ -500,6 +500,8 @@ class ServiceRunner:
         self._last_tick_done: int | None = None
         self._step_errors = 0
         self.interface = service.service_interface()
+        # Lockstep and the real-time "clock" trigger step on each clock; "timer" uses it for tick and stamp only.
+        self._clock_triggers = self.mode == "lockstep" or self.settings.realtime_trigger == "clock"
 
     # callbacks: store and notify, nothing else
     def _on_clock(self, _key: str, msg: dict) -> None:
@@ -513,7 +515,8 @@ class ServiceRunner:
                 self._reset_ticks()  # another session's clock: the simulator really restarted
             self._last_clock = msg
             self._last_clock_at = now
-            self._pending.append((msg["tick"], msg["stamp"], msg["dt"], now))
+            if self._clock_triggers:
+                self._pending.append((msg["tick"], msg["stamp"], msg["dt"], now))
             self.inbox.cv.notify_all()
 
     def _reset_ticks(self) -> None:
@@ -528,6 +531,11 @@ class ServiceRunner:
         bus.subscribe(keys.CLOCK, self._on_clock)
         bus.watch_liveliness(keys.ALIVE_ALL, self.inbox.on_alive)
         self.interface.declare(bus)
+
+    def _forget_before(self, tick: int) -> None:
+        """Drop buffered inputs a few ticks older than what the step of ``tick`` uses. Hold cv."""
+        for key, spec in self.service.inputs.items():
+            self.inbox.forget_before(key, tick - spec.lag - 4)
 
     # lockstep ------------------------------------------------------------------
     def _wanted(self, tick: int) -> dict[str, int]:
@@ -551,8 +559,7 @@ class ServiceRunner:
             else:
                 msg = inbox.latest.get(key)  # stale: the service sees what it had
             inputs[key] = msg
-        for key, spec in self.service.inputs.items():
-            inbox.forget_before(key, tick - spec.lag - 4)
+        self._forget_before(tick)
         return StepContext(tick, stamp, dt, "lockstep", inputs, frozenset(fresh), frozenset(inbox.alive), self.rng,
                            self.node.bus.authority.conflicts())
 
@@ -624,8 +631,6 @@ class ServiceRunner:
                 now = time.monotonic()
                 while self._pending and self._last_tick_done is not None and self._pending[0][0] <= self._last_tick_done:
                     self._pending.popleft()
-                if self.settings.realtime_trigger == "timer":
-                    self._pending.clear()  # the clock only sets tick and stamp (_realtime_context)
                 if len(self._pending) > 1:
                     self.node.health.count("realtime_ticks_skipped", len(self._pending) - 1)
                     while len(self._pending) > 1:
@@ -639,13 +644,12 @@ class ServiceRunner:
                             self.node.health.count("realtime_input_waits_expired")
                         self._pending.popleft()
                         self._last_tick_done = tick
-                        for key, spec in self.service.inputs.items():
-                            self.inbox.forget_before(key, tick - spec.lag - 4)
+                        self._forget_before(tick)
                         break
                     cv.wait(wait_limit - waited)
                     continue
-                clockless = (self._last_clock is None or now - self._last_clock_at > CLOCKLESS_PERIODS * self.period
-                             or self.settings.realtime_trigger == "timer")
+                clockless = (not self._clock_triggers or self._last_clock is None
+                             or now - self._last_clock_at > CLOCKLESS_PERIODS * self.period)
                 if clockless and now >= timer_due:
                     return self._realtime_context(), False
                 cv.wait(max(timer_due - now, 0.001) if clockless else self.period)

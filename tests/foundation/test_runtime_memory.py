@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 
 import pytest
 
@@ -245,3 +246,15 @@ def test_the_tick_buffer_is_bounded(hub, running):
         wait_until(lambda: service._runner.inbox.latest.get(keys.ODOM, {}).get("tick") == 199, 5, what="the last odom")
     buffered = service._runner.inbox.by_tick[keys.ODOM]
     assert len(buffered) == MAX_BUFFERED_TICKS and min(buffered) == 200 - MAX_BUFFERED_TICKS
+
+
+def test_realtime_timer_trigger_steps_on_its_timer_and_takes_tick_and_stamp_from_the_clock(hub):
+    settings = Settings(name="echo", bus=BusSettings(robot="mem"), time_mode="realtime", rate=20.0, realtime_trigger="timer")
+    runner = echo_running(hub, settings)
+    service, node = next(runner)
+    with bus_on(hub, "sim") as sim:
+        sim.publish(keys.CLOCK, {"tick": 7, "dt": 0.05, "mode": "realtime"}, stamp=0.35, tick=7)
+        wait_until(lambda: sum(1 for c in service.contexts if c.tick == 7) >= 3, 10, what="timer steps after the clock")
+    next(runner, None)  # stop it
+    assert node.health.counters.get("realtime_ticks_skipped", 0) == 0
+    assert service._runner._pending == deque()  # the timer trigger never queues clocks
