@@ -50,6 +50,9 @@ REALTIME_TRIGGERS = ("clock", "timer")
 # not one per tick (the controllers then ramp down quickly).
 ABSENT_WAIT_S = 0.05  # s
 HEALTH_PERIOD_S = 1.0
+# after SIGTERM/SIGINT a process that has not stopped cleanly in this time exits anyway
+# (`mobman run` escalates to SIGKILL after 5 s; this covers a run that is itself gone)
+STOP_GRACE_S = 15.0
 # Ticks buffered per key: enough for any lag and for producers a few ticks ahead, bounded so that
 # a real-time run (nothing consumes by tick there but the trigger) or a flood of future ticks
 # cannot grow a process without limit (a 230 kB camera frame a tick is 4.6 MB/s).
@@ -257,6 +260,7 @@ class Node:
         self._health_thread: threading.Thread | None = None
         self._announce_on_enter = announce
         self._token = None
+        self._exit_timer: threading.Timer | None = None
 
     def announce(self) -> None:
         """Declare ``alive/<name>``. Do it once subscriptions are in place, so that
@@ -287,6 +291,18 @@ class Node:
     def _on_signal(self, signum, _frame) -> None:
         self.log.info("signal %s: stopping", signal.Signals(signum).name)
         self.stopping.set()
+        if self._exit_timer is None:
+            # A stop that hangs (a bus close with its router gone, a loop blocked in a device read)
+            # must not leave the process behind: after the grace period it exits anyway. Its
+            # silence is then what the others see, and stale inputs bring the robot to a ramped stop.
+            self._exit_timer = threading.Timer(STOP_GRACE_S, self._exit_now, args=(signum,))
+            self._exit_timer.daemon = True
+            self._exit_timer.start()
+
+    def _exit_now(self, signum: int) -> None:
+        self.log.error("still running %.0f s after %s: exiting without a clean stop", STOP_GRACE_S, signal.Signals(signum).name)
+        logging.shutdown()
+        os._exit(128 + signum)
 
     def health_report(self) -> dict:
         report = {"service": self.name, "time_mode": self.settings.time_mode, **self.health.snapshot()}

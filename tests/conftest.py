@@ -53,6 +53,21 @@ def wait_until(predicate, timeout: float = 10.0, interval: float = 0.02, what: s
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+def process_state(pid: int) -> str | None:
+    """The kernel's state letter of ``pid`` (R, S, D, T, Z, ...), or None when there is no such process."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return stat.rsplit(")", 1)[1].split()[0]  # the name in parentheses may hold spaces
+
+
+def process_gone(pid: int) -> bool:
+    """``pid`` has exited. A zombie has: it waits only for its new parent (init, or a subreaper
+    such as a CI harness that may never reap it) to collect its status."""
+    return process_state(pid) in (None, "Z", "X")
+
+
 class Process:
     """A launched service process; its output goes to a log file under the test's tmp dir."""
 

@@ -126,6 +126,17 @@ def test_sigterm_stops_within_2s_with_exit_0_and_token_disappears(bus, launch, a
     wait_until(lambda: alive.get("probe") is False, timeout=2, what="token gone after clean stop")
 
 
+def test_a_stop_that_hangs_ends_in_an_exit_after_the_grace_period(bus, launch, alive):
+    # a Node whose work never looks at `stopping`; its grace period shortened to 1 s
+    p = launch("tests.foundation.hung_node", "1.0")
+    wait_alive(bus, alive, "hung")
+    p.proc.send_signal(signal.SIGTERM)
+    code = p.proc.wait(30)
+    assert code == 128 + signal.SIGTERM, p.output()
+    assert "exiting without a clean stop" in p.output()
+    wait_until(lambda: alive.get("hung") is False, timeout=8, what="token gone after the forced exit")
+
+
 def test_sigkill_token_disappears_within_the_lease(bus, launch, alive):
     p = launch(PROBE, "--time-mode", "realtime")
     wait_alive(bus, alive, "probe")

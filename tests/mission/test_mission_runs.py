@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT, free_port, wait_until
+from tests.conftest import ROOT, free_port, process_gone, process_state, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -169,9 +169,8 @@ def test_killing_a_service_mid_run_stops_the_robot_and_is_reported(tmp_path):
     assert m["ended_by"] == "service_died:localization" and not m["success"]
     assert abs(m["final_state"]["v_mps"]) < 0.05 and m["final_state"]["max_abs_qd_radps"] < 0.05
     # nothing left behind
-    for pid in json.loads(pids.read_text()).values():
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
+    left = {n: process_state(p) for n, p in json.loads(pids.read_text()).items() if not process_gone(p)}
+    assert not left, f"still running (state letters): {left}"
 
 
 def test_sigkill_of_mobman_run_leaves_no_process_behind(tmp_path):
@@ -188,14 +187,10 @@ def test_sigkill_of_mobman_run_leaves_no_process_behind(tmp_path):
         proc.wait(10)
         killed = time.monotonic()
 
-        def gone(pid: int) -> bool:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                return True
-            return False
-
-        wait_until(lambda: all(gone(p) for p in pids.values()), timeout=30, what=f"the run's children gone ({pids})")
+        try:
+            wait_until(lambda: all(process_gone(p) for p in pids.values()), timeout=30, what="the run's children gone")
+        except AssertionError as e:
+            raise AssertionError(f"{e}: state letters {({n: process_state(p) for n, p in pids.items()})}") from None
         print(f"{len(pids)} children gone {time.monotonic() - killed:.2f} s after SIGKILL of mobman run")
     finally:
         for pid in json.loads(pids_file.read_text()).values() if pids_file.exists() else ():

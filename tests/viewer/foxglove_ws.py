@@ -23,6 +23,8 @@ import websockets
 
 SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")  # the old and the new name of protocol v1
 MESSAGE_DATA = 0x01
+# no server behind the port yet: refused, or accepted and closed before any HTTP answer
+NOT_LISTENING_YET = (ConnectionRefusedError, ConnectionResetError, websockets.exceptions.InvalidMessage)
 
 
 @dataclass
@@ -101,5 +103,16 @@ def watch(port: int, subscribe: tuple[str, ...], duration: float, wait_channels:
     """Connect to ws://127.0.0.1:port, wait for serverInfo and the advertise of ``wait_channels`` and
     ``subscribe``, subscribe to ``subscribe`` and collect their messages for ``duration`` seconds
     (``on_subscribed()`` is called once, right after the subscribe is sent)."""
-    return asyncio.run(_session(f"ws://127.0.0.1:{port}", subscribe, duration, tuple(wait_channels) + tuple(subscribe), timeout,
-                                on_subscribed, subprotocols))
+    url = f"ws://127.0.0.1:{port}"
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return asyncio.run(_session(url, subscribe, duration, tuple(wait_channels) + tuple(subscribe), timeout,
+                                        on_subscribed, subprotocols))
+        except NOT_LISTENING_YET:
+            # As Foxglove does, try again while the server is not up: a port Docker publishes
+            # accepts the connection and closes it without an answer until the container listens.
+            # A server that answers and refuses (an HTTP status) is not retried.
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
