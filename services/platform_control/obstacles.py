@@ -74,6 +74,24 @@ def without_spikes(ranges: np.ndarray, range_max: float) -> np.ndarray:
     return out
 
 
+def between_neighbours(ranges: np.ndarray, range_max: float) -> np.ndarray:
+    """Mask (N,) of inner returns strictly between their two neighbours' ranges and farther than the
+    speckle gap from both: what a mixed pixel on a depth edge looks like (the spot straddles a near
+    and a far surface and reports a range anywhere between them; the LMS291 gives one at about half
+    its depth edges), and also a surface seen so obliquely that one beam's point stands that far
+    from the next. Neither is a place the route layer should remember as an obstacle."""
+    r = np.asarray(ranges, dtype=float)
+    mask = np.zeros(r.shape, bool)
+    if r.size < 3:
+        return mask
+    tol = _speckle_tolerance(r)
+    lo, hi = np.minimum(r[:-2], r[2:]), np.maximum(r[:-2], r[2:])
+    echo = r < range_max - 1e-6
+    inner = r[1:-1]
+    mask[1:-1] = (inner > lo + tol) & (inner < hi - tol) & echo[1:-1] & echo[:-2] & echo[2:]
+    return mask
+
+
 def _speckle_tolerance(r: np.ndarray) -> np.ndarray:
     """How far an inner return (r[1:-1]) may stand from a neighbour before it counts as isolated."""
     return SPECKLE_GAP + 0.03 * r[1:-1]

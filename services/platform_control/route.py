@@ -12,7 +12,8 @@ Per tick (``RouteFollower.update``):
 
 * **Plan** when the target changes (shortest grid path + line-of-sight smoothing; unreachable when the map has none).
 * **Occupancy layer**: laser points farther than UNMAPPED from every wall and obstacle of the
-  map (a box missing from the map, a person) are remembered for ``obstacle_life_s``, or until
+  map (a box missing from the map, a person), except spikes and returns between their neighbours
+  (mixed pixels on depth edges, ``between_neighbours``), are remembered for ``obstacle_life_s``, or until
   a beam of a later scan passes through the place (a person who walked on). When one
   of them lies on the remaining route (within the inflation), the route is *blocked*: a
   replanned route that avoids them and is at most ``detour_extra`` longer is taken at once;
@@ -45,7 +46,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from services.platform_control.obstacles import scan_points, without_spikes
+from services.platform_control.obstacles import between_neighbours, scan_points, without_spikes
 from shared import robot
 from shared.planning import COMFORT_EXTRA, NoRoute, Route, grid_from_scenario, plan_route, segment_clearance
 from shared.planning.grid import MARGIN, map_clearance
@@ -132,9 +133,17 @@ class RouteFollower:
     def _observe(self, t: float, pose, scan: dict) -> None:
         """Put this scan's unmapped points into the occupancy layer; forget the old ones, and the
         ones this scan sees through (a beam that ends beyond a remembered point: it is gone)."""
-        ranges = without_spikes(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))
+        range_max = float(scan["range_max"])
+        ranges = without_spikes(np.asarray(scan["ranges"], dtype=float), range_max)
         a0, da = float(scan["angle_min"]), float(scan["angle_increment"])
-        hit = ranges < float(scan["range_max"]) - 1e-6
+        # Mixed pixels on depth edges float in free space between two surfaces: at half the edges of
+        # every scan they would pile up phantom obstacles behind each table corner (a room's place
+        # stand point walled in by them: "no free way to the goal"). They are not remembered; for
+        # seeing through remembered cells their beam counts only as far as the nearer neighbour.
+        mixed = between_neighbours(ranges, range_max)
+        reach = ranges.copy()
+        reach[1:-1][mixed[1:-1]] = np.minimum(ranges[:-2], ranges[2:])[mixed[1:-1]]
+        hit = (ranges < range_max - 1e-6) & ~mixed
         px, py = scan_points(ranges, a0, da)
         x, y, th = pose
         c, si = math.cos(th), math.sin(th)
@@ -152,7 +161,7 @@ class RouteFollower:
             beam = np.rint(((np.arctan2(dy, dx) - th + math.pi) % (2 * math.pi) - math.pi - a0) / da).astype(int)
             inside = (beam >= 0) & (beam < len(ranges))
             through = np.zeros(len(occupied), bool)
-            through[inside] = ranges[beam[inside]] > r[inside] + 0.2
+            through[inside] = reach[beam[inside]] > r[inside] + 0.2
             gone = occupied[through]
             self.seen_at[gone[:, 0], gone[:, 1]] = -np.inf
         ij = np.rint((np.column_stack([wx[unmapped], wy[unmapped]]) - grid.origin) / grid.resolution).astype(int)

@@ -16,7 +16,8 @@ import numpy as np
 from services.platform_control.route import RouteFollower, RouteSettings, guided_step
 from services.platform_control.step import ControlSettings, TickInputs, initial_state
 from shared.scenario import load_scenario
-from sim import sensors
+from shared.sensor_config import SensorConfig
+from sim import errors, sensors
 from sim.world import Commands, World
 
 SCENARIOS = Path(__file__).with_name("scenarios")
@@ -40,16 +41,18 @@ def path_length(path: np.ndarray) -> float:
 
 def run_scenario(name: str, target=TARGET, max_time: float | None = None, tol: float = 0.2,
                  settings: ControlSettings | None = None, beams: int = 181, route: RouteSettings | None = None,
-                 scenario_dir: Path = SCENARIOS, unmapped: int = 0) -> Run:
+                 scenario_dir: Path = SCENARIOS, unmapped: int = 0, laser_model: SensorConfig | None = None) -> Run:
     """The paper's dynamics alone, or with the route layer when ``route`` is given.
 
     unmapped: the scenario's last this many obstacles are in the world but not in the route
-    layer's map (an obstacle the map does not know)."""
+    layer's map (an obstacle the map does not know). laser_model: the simulator's laser error
+    models (bias, pattern, outliers, mixed pixels, latency; sim/errors.py), else noise only."""
     sc = load_scenario(scenario_dir / f"{name}.toml")
     dt = 1.0 / sc.rate
     world = World.from_scenario(sc, np.random.default_rng(sc.seed))
     laser = sensors.LaserConfig(beams=beams)
     laser_rng = np.random.default_rng(5)
+    laser_errors = errors.draw_errors(laser_model, beams, np.random.default_rng(7)).laser if laser_model is not None else None
     rng = np.random.default_rng(6)
     settings = settings or ControlSettings()
     state = initial_state()
@@ -63,7 +66,7 @@ def run_scenario(name: str, target=TARGET, max_time: float | None = None, tol: f
     for _ in range(int((max_time or sc.max_time) / dt)):
         p = world.platform
         pose = {"x": p.x, "y": p.y, "theta": p.theta}
-        scan = sensors.scan_message(world, laser, laser_rng)
+        scan = sensors.scan_message(world, laser, laser_rng, laser_model, laser_errors, dt)
         res = guided_step(follower, state, TickInputs(pose, scan, plan, weights), dt, settings, rng, world.t)
         state = res.state
         modes.append(res.mode)

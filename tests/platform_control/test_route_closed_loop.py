@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from services.platform_control.route import RouteSettings
+from shared.sensor_config import PROFILES
 from tests.platform_control.closed_loop import Run, run_scenario
 
 ROUTE_SCENARIOS = run_scenario.__globals__["SCENARIOS"].with_name("route_scenarios")
@@ -42,6 +43,18 @@ def _y_at(path, x):
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_reaches_the_target_without_collision(name):
     r = routed(name)
+    assert r.reached and not r.collided, (name, r.follower.status, r.follower.unreachable_reason)
+    assert r.min_clearance > 0.02
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_reaches_the_target_with_the_realistic_laser(name):
+    # bias, fixed pattern, outliers and mixed pixels (sim/errors.py): mixed pixels remembered as
+    # obstacles walled the corridor in (no route, then a collision in a recovery) before the route
+    # layer left them out
+    target, unmapped = CASES[name]
+    r = run_scenario(name, target=target, max_time=120.0, route=RouteSettings(), scenario_dir=ROUTE_SCENARIOS,
+                     unmapped=unmapped, laser_model=PROFILES["realistic"])
     assert r.reached and not r.collided, (name, r.follower.status, r.follower.unreachable_reason)
     assert r.min_clearance > 0.02
 
