@@ -74,6 +74,7 @@ NEIGHBOUR_CLEARANCE = 0.02  # m, and lifted until its base is this far over the 
 BASE_SHIFT_MAX = 0.05  # m, the largest correction of the set-down pose toward the held base's place (one tick)
 APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
 TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
+ROUTE_TARGET_TOL = 0.02  # m: plan/route's target is the platform target of the plan (it comes one tick late)
 STALL_S = 20.0  # approach / transport: no progress this long is a stall (a person may block the way a while)
 PROGRESS_STEP = 0.02  # m, what counts as progress in STALL_S
 MAX_RETRIES = 2
@@ -109,6 +110,8 @@ class Observation(NamedTuple):
     # plan/route (platform control's route layer): the platform target it cannot reach, or None
     unreachable_target: np.ndarray | None = None
     q: np.ndarray | None = None
+    # plan/route while it follows a route: (its target, the route's length left from the pose), or None
+    route_left: tuple[np.ndarray, float] | None = None
 
 
 class Plan(NamedTuple):
@@ -216,10 +219,16 @@ class Mission:
 
     def _stalled(self, obs: Observation, platform_target: np.ndarray | None, tool_target: np.ndarray | None) -> bool:
         """No progress for STALL_S: the platform's distance to its target plus the tool's to its own
-        has not shrunk by PROGRESS_STEP (the progress check of the long phases)."""
+        has not shrunk by PROGRESS_STEP (the progress check of the long phases). The platform's
+        distance is the route's length left when the route layer follows one to this target: a
+        route that first leads away (round the table the robot stands at) is progress too."""
         measure = 0.0
         if platform_target is not None:
-            measure += float(np.linalg.norm(obs.pose[:2] - platform_target))
+            route = obs.route_left
+            if route is not None and float(np.linalg.norm(route[0] - platform_target)) < ROUTE_TARGET_TOL:
+                measure += route[1]
+            else:
+                measure += float(np.linalg.norm(obs.pose[:2] - platform_target))
         if tool_target is not None:
             measure += grasping.pose_distance(obs.tool, tool_target)[0]
         if self._progress is None or measure <= self._progress[1] - PROGRESS_STEP:
@@ -413,16 +422,19 @@ class Mission:
             beside = self._beside(neighbours)
             sweeps = not self._backed_off and obs.q is not None and grasping.retract_sweeps_surface(
                 self.scenario, obs.pose, obs.q, self.scenario.robot.arm_home, obj, self._grasp_height(), neighbours=neighbours)
-            if not self._backed_off and (sweeps or beside):
-                # The joint-space retract (Eq. 33) would carry the object down through its surface's
-                # edge, or the platform, turning toward the place while the arm retracts, would swing
-                # the gripper into a neighbour (a can 15 cm beside the carton was shoved 16 cm):
-                # draw the object back beyond the edge first.
+            if not self._backed_off:
+                # Always drawn back beyond the surface's edge before the transport: Mobile may come on
+                # while the arm retracts (the top level's transient), and a base turning toward the
+                # place swings an object still over the surface across it (household-s2-0001: the
+                # held object grazed its table 3 s into the transport); the joint-space retract
+                # (Eq. 33) may carry it down through the edge; the gripper may swing into a
+                # neighbour (a can 15 cm beside the carton was shoved 16 cm).
                 self._backed_off = True
                 self._tool_target = grasping.lift_pose(self._tool_target, self.scenario, obj.position, obj.footprint_radius, lift=0.0)
                 why = ("the retract would sweep the object through its surface" if sweeps else
-                       f"{len(beside)} other object(s) within {100 * NEIGHBOUR_BACKOFF:.0f} cm on the surface")
-                self._enter("lift", obs.t, f"{why}: drawing it back first")
+                       f"{len(beside)} other object(s) within {100 * NEIGHBOUR_BACKOFF:.0f} cm on the surface" if beside else
+                       "the base may turn while the arm retracts")
+                self._enter("lift", obs.t, f"{why}: drawing it back beyond the edge first")
                 return
             if self._plan_place(obs):
                 self._enter("transport", obs.t, "lifted" if dp <= LIFT_TOL else f"lift time-out ({LIFT_TIMEOUT_S} s)")

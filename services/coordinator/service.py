@@ -50,6 +50,18 @@ def _unreachable_target(route: dict | None) -> np.ndarray | None:
     return np.asarray(route["target"], dtype=float)
 
 
+def _route_left(route: dict | None, pose: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """(target, length of route left from the pose) of plan/route while it follows a route, or None."""
+    if route is None or route.get("target") is None or route.get("status") in ("idle", "unreachable"):
+        return None
+    wp = np.asarray(route.get("waypoints", ()), dtype=float).reshape(-1, 2)
+    nxt = int(route.get("next", -1))
+    if len(wp) == 0 or not 0 <= nxt < len(wp):
+        return None
+    left = float(np.linalg.norm(wp[nxt] - pose[:2]) + np.linalg.norm(np.diff(wp[nxt:], axis=0), axis=1).sum())
+    return np.asarray(route["target"], dtype=float), left
+
+
 OUTPUT_MAX_AGE_S = 0.3  # s (realtime): a commander whose output is older is taken for frozen
 
 
@@ -186,6 +198,7 @@ class Coordinator(Service):
             w_acquisition=float(self.w[ACQUISITION]),
             unreachable_target=_unreachable_target(ctx.inputs[keys.ROUTE] if ctx.fresh(keys.ROUTE) else None),
             q=np.asarray(q, dtype=float),
+            route_left=_route_left(ctx.inputs[keys.ROUTE] if ctx.fresh(keys.ROUTE) else None, pose),
         )
         plan = self.mission.update(obs)
         self.last_plan = plan

@@ -73,7 +73,11 @@ def test_a_whole_task_goes_through_every_phase(scenario):
     assert plan.gripper_close
     plan = run_to(mis, "lift", 2.5, reach, holding="bottle", opening=0.06)
     assert mis.records[0].picked and mis.records[0].t_picked_s == 2.5
-    plan = run_to(mis, "transport", 3.0, plan.tool_target, holding="bottle")
+    lifted = plan.tool_target
+    plan = run_to(mis, "lift", 3.0, lifted, holding="bottle")  # lifted: now drawn back beyond the edge
+    back = plan.tool_target
+    assert back[2, 3] == pytest.approx(lifted[2, 3]) and np.dot(back[:2, 3] - lifted[:2, 3], lifted[:2, 2]) < -0.05
+    plan = run_to(mis, "transport", 3.2, back, holding="bottle")
     place_stand, place = plan.platform_target, plan.tool_target
     assert place_stand[0] > 5.0 and plan.gripper_close
     run_to(mis, "transport", 4.0, np.eye(4), holding="bottle")
@@ -115,10 +119,12 @@ def grasped_and_closing(mis):
 
 
 def in_transport(mis):
-    """Drive a new mission up to transport with the bottle held; returns (lift target, place target) at t = 2.2."""
+    """Drive a new mission up to transport with the bottle held (lifted, then drawn back beyond the
+    edge); returns (lift target, place target) at t = 2.2."""
     reach = grasped_and_closing(mis)
     lift = mis.update(obs(2.1, reach, holding="bottle")).tool_target
-    place = mis.update(obs(2.2, lift, holding="bottle")).tool_target
+    back = mis.update(obs(2.15, lift, holding="bottle")).tool_target
+    place = mis.update(obs(2.2, back, holding="bottle")).tool_target
     return lift, place
 
 
@@ -266,7 +272,7 @@ def test_an_object_no_free_stand_point_can_reach_fails_at_once():
 def test_every_phase_change_has_a_reason(scenario):
     mis = Mission(scenario)
     in_transport(mis)
-    assert [tr.new for tr in mis.transitions] == ["approach", "servo", "reach", "close", "lift", "transport"]
+    assert [tr.new for tr in mis.transitions] == ["approach", "servo", "reach", "close", "lift", "lift", "transport"]
     assert all(tr.reason for tr in mis.transitions)
 
 
@@ -285,3 +291,32 @@ def test_the_lift_draws_the_object_back_beyond_its_surface_edge():
     base_after = bottle.position[:2] + (lift[:2, 3] - grasp[:2, 3])
     assert shelf.footprint_distance(base_after) >= grasping.GRIPPER_RADIUS + grasping.LIFT_BACKOFF_MARGIN
     assert np.linalg.norm(lift[:2, 3] - grasp[:2, 3]) <= grasping.LIFT_BACKOFF_MAX + 1e-9
+
+
+def test_progress_along_a_route_that_leads_away_first_is_not_a_stall(scenario):
+    # The straight distance to the place stand point does not shrink for 30 s (the route goes round
+    # the table first) while the route's length left does: no retry. The same 30 s with the route
+    # standing still is a stall.
+    for moving, expect_retry in ((True, False), (False, True)):
+        mis = Mission(scenario)
+        in_transport(mis)
+        stand = mis.plan().platform_target.copy()
+        far = stand + np.array([-2.0, 0.0])
+        t, left = 2.2, 6.0
+        while t < 32.2:
+            t += 0.5
+            if moving:
+                left -= 0.05
+            mis.update(obs(t, np.eye(4), holding="bottle", pose=(far[0], far[1], 0.0))._replace(route_left=(stand, left)))
+        assert (mis.records[0].place_attempts > 1) is expect_retry, mis.transitions[-1]
+
+
+def test_the_route_left_is_measured_from_the_pose_along_the_waypoints_ahead():
+    from services.coordinator.service import _route_left
+
+    route = {"status": "following", "waypoints": [0.0, 0.0, 1.0, 0.0, 1.0, 2.0, 3.0, 2.0], "next": 2, "target": [3.0, 2.0]}
+    target, left = _route_left(route, np.array([1.0, 1.0, 0.0]))
+    assert np.allclose(target, [3.0, 2.0]) and left == pytest.approx(1.0 + 2.0)
+    assert _route_left({**route, "status": "unreachable"}, np.zeros(3)) is None
+    assert _route_left({**route, "waypoints": [], "next": -1}, np.zeros(3)) is None
+    assert _route_left(None, np.zeros(3)) is None
