@@ -88,6 +88,9 @@ GRASP_SLIPPED = "grasp_slipped"
 UNREACHABLE = "unreachable_stand_point"
 APPROACH_STALLED = "timeout"
 PLACE_BLOCKED = "place_blocked"
+NO_GRASP = "no_grasp"  # too short for a side grasp, and there is no top grasp (docs/arm.md §7)
+# m: the lowest side grasp over the surface; lower, the wrist capsule (0.055 m) meets the surface
+SIDE_GRASP_LOWEST = 0.06
 ROUTE_UNREACHABLE = "unreachable"  # the route layer (plan/route) finds no way to the platform target
 
 
@@ -249,6 +252,11 @@ class Mission:
         """Stand point, grasp and pre-grasp for the task's object, from a stand point not tried yet
         for this task; False (the task failed: unreachable) when there is none at all."""
         obj = self._object()
+        if self._grasp_height() < SIDE_GRASP_LOWEST - 1e-9:
+            self._fail(obs, NO_GRASP, f"{obj.name}: a side grasp {100 * self._grasp_height():.1f} cm over its surface "
+                                      f"(under {100 * SIDE_GRASP_LOWEST:.0f} cm) would put the wrist into it; "
+                                      "top grasps are not implemented")
+            return False
         grasp_point = obj.position + np.array([0.0, 0.0, self._grasp_height()])
         try:
             self._stand = self._stand_point(obj.position[:2], obs, self._tried_stands, grasping.approach_directions(obj))

@@ -320,3 +320,17 @@ def test_the_route_left_is_measured_from_the_pose_along_the_waypoints_ahead():
     assert _route_left({**route, "status": "unreachable"}, np.zeros(3)) is None
     assert _route_left({**route, "waypoints": [], "next": -1}, np.zeros(3)) is None
     assert _route_left(None, np.zeros(3)) is None
+
+
+def test_an_object_too_short_for_a_side_grasp_fails_at_once_as_no_grasp(scenario):
+    import dataclasses
+
+    cube = dataclasses.replace(scenario.objects[0], height=0.05)  # grasped 3 cm up: the wrist in the table
+    mis = Mission(dataclasses.replace(scenario, objects=(cube, *scenario.objects[1:])))
+    plan = mis.update(obs(0.0, np.eye(4), pose=tuple(scenario.robot.start)))
+    rec = mis.records[0]
+    assert plan.phase == "done" and rec.failure == m.NO_GRASP and rec.attempts == 0, mis.transitions
+    assert "top grasps are not implemented" in rec.failed
+    tall = dataclasses.replace(scenario.objects[0], height=0.08)  # 6 cm up: the lowest side grasp
+    assert Mission(dataclasses.replace(scenario, objects=(tall, *scenario.objects[1:]))).update(
+        obs(0.0, np.eye(4), pose=tuple(scenario.robot.start))).phase == "approach"
