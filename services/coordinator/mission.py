@@ -40,7 +40,7 @@ import numpy as np
 
 from services.coordinator import grasping
 from shared import robot
-from shared.geometry import invert
+from shared.geometry import invert, wrap_angle
 from shared.planning import GridMap, grid_from_scenario, travel_distances
 from shared.scenario import Scenario
 
@@ -51,6 +51,11 @@ PLACE_TOL = (0.015, 0.08)  # m, rad
 PLACE_SETTLED_TOL = (0.04, 0.12)  # m, rad: this close and no longer moving also counts
 SETTLED_S = 1.5  # s without moving more than SETTLED_MOTION
 SETTLED_MOTION = 0.003  # m
+# The set-down waits for the base to stand: still within BASE_STILL_MOTION (m, rad) for BASE_STILL_S.
+# The hover pose can be reached while Mobile is still on and the base creeps round the place
+# surface's repellor (household-s2-0005: lowered from a moving base, twice stuck 5 cm over the place).
+BASE_STILL_S = 0.5  # s
+BASE_STILL_MOTION = (0.005, 0.01)  # m, rad: under 1 cm/s and 1.1 deg/s
 REACH_TOL = 0.006  # m
 LIFT_TOL = 0.012  # m
 MARKER_UNSEEN_S = 4.0  # at the pre-grasp without a marker this long: retry
@@ -219,6 +224,17 @@ class Mission:
         self._unseen_since = None
         self._progress = None
         self._settle_ref = None
+        self._base_ref = None
+
+    def _base_still(self, obs: Observation) -> bool:
+        """The base has not moved more than BASE_STILL_MOTION for BASE_STILL_S."""
+        ref = self._base_ref
+        moved = ref is None or (float(np.linalg.norm(obs.pose[:2] - ref[1][:2])) > BASE_STILL_MOTION[0]
+                                or abs(wrap_angle(float(obs.pose[2] - ref[1][2]))) > BASE_STILL_MOTION[1])
+        if moved:
+            self._base_ref = (obs.t, np.array(obs.pose, dtype=float))
+            return False
+        return obs.t - ref[0] >= BASE_STILL_S
 
     def _stalled(self, obs: Observation, platform_target: np.ndarray | None, tool_target: np.ndarray | None) -> bool:
         """No progress for STALL_S: the platform's distance to its target plus the tool's to its own
@@ -469,7 +485,8 @@ class Mission:
             self._close = False
             self._fail(obs, GRASP_SLIPPED, "object dropped during transport")
             return
-        if self._acquired(obs, self._place, PLACE_TOL) or self._settled_near(obs, self._place, PLACE_SETTLED_TOL):
+        at_place = self._acquired(obs, self._place, PLACE_TOL) or self._settled_near(obs, self._place, PLACE_SETTLED_TOL)
+        if self._base_still(obs) and at_place:
             self._tool_target = self._set_down
             self._enter("lower", obs.t, f"object {100 * grasping.PLACE_HOVER:.0f} cm over the place")
             return

@@ -163,19 +163,42 @@ def test_release_when_the_arm_settles_just_outside_the_tight_tolerance(scenario)
     assert mis.update(obs(t, near, holding="bottle")).phase == "lower"
 
 
+def lowering(mis, place, t0=3.0):
+    """Hold the tool at the place with the base standing until the lower starts: (its set-down pose, the time)."""
+    t = t0
+    while mis.phase == "transport":
+        t += 0.05
+        plan = mis.update(obs(t, place, holding="bottle"))
+        assert t < t0 + 2 * m.BASE_STILL_S + 0.2
+    assert mis.phase == "lower"
+    return plan.tool_target, t
+
+
+def test_the_set_down_waits_for_the_base_to_stand(scenario):
+    mis = Mission(scenario)
+    _, place = in_transport(mis)
+    t = 3.0
+    for i in range(40):  # the tool held at the hover pose while the base creeps 2 cm/s
+        t += 0.05
+        assert mis.update(obs(t, place, holding="bottle", pose=(3.0 + 0.001 * i, 3.0, 0.0))).phase == "transport"
+    for _ in range(int(m.BASE_STILL_S / 0.05) + 2):  # then stands
+        t += 0.05
+        plan = mis.update(obs(t, place, holding="bottle", pose=(3.04, 3.0, 0.0)))
+    assert plan.phase == "lower"
+
+
 def test_lowering_stops_where_the_object_stops_descending(scenario):
     # contact: the tool stays 2 cm over the set-down height and no longer moves -> release there
     mis = Mission(scenario)
     _, place = in_transport(mis)
-    set_down = mis.update(obs(3.0, place, holding="bottle")).tool_target
-    assert mis.phase == "lower"
+    set_down, t = lowering(mis, place)
     blocked = set_down.copy()
     blocked[2, 3] += 0.02
-    t = 3.0
+    t0 = t
     while mis.phase == "lower":
         t += 0.05
         mis.update(obs(t, blocked, holding="bottle"))
-        assert t < 3.0 + m.SETTLED_S + 0.5
+        assert t < t0 + m.SETTLED_S + 0.5
     assert mis.phase == "release" and "stopped descending" in mis.transitions[-1].reason
 
 
@@ -185,23 +208,19 @@ def test_an_object_held_too_high_over_the_surface_is_not_dropped(scenario):
     the place fails as blocked. Never a release from height (campaign household-s1-0007)."""
     mis = Mission(scenario)
     _, place = in_transport(mis)
-    set_down = mis.update(obs(3.0, place, holding="bottle")).tool_target
-    assert mis.phase == "lower"
+    set_down, t = lowering(mis, place)
     high = set_down.copy()
     high[2, 3] += 0.035  # inside the settle tolerance, above RELEASE_HEIGHT_MAX
-    t = 3.0
+    t0 = t
     while mis.phase == "lower":
         t += 0.05
         plan = mis.update(obs(t, high, holding="bottle"))
-        assert t < 3.0 + m.SETTLED_S + 0.5
+        assert t < t0 + m.SETTLED_S + 0.5
     assert mis.phase == "transport" and plan.gripper_close, mis.transitions[-1]
     assert "set-down height not reached" in mis.transitions[-1].reason and mis.records[0].place_attempts == 2
     # the lower time-out, 9 cm over the set-down height and still creeping down, on every try left
     while mis.phase == "transport":
-        hover = plan.tool_target
-        t += 0.05
-        set_down = mis.update(obs(t, hover, holding="bottle")).tool_target
-        assert mis.phase == "lower", mis.transitions[-1]
+        set_down, t = lowering(mis, plan.tool_target, t)
         t0 = t
         while mis.phase == "lower":
             t += 0.05
