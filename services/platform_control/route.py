@@ -47,7 +47,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from services.platform_control.obstacles import between_neighbours, scan_points, without_spikes
-from shared import robot
+from shared import kinematics, robot
 from shared.planning import COMFORT_EXTRA, NoRoute, Route, grid_from_scenario, plan_route, segment_clearance
 from shared.planning.grid import MARGIN, map_clearance
 from shared.scenario import Scenario
@@ -57,6 +57,7 @@ log = logging.getLogger("mobman.platform_control.route")
 UNMAPPED = 0.15  # m: a laser point this far from the map is something the map does not hold
 
 
+ARM_SWEEP_MARGIN = 0.05  # m kept beyond the arm's sweep when the recovery turns on the spot
 ARRIVED = 0.3  # m from the goal: no stuck detection in the final approach (the top level stops there)
 WAYPOINT_REACHED = 0.35  # m: an intermediate waypoint this close counts as passed
 STATUSES = ("idle", "following", "blocked", "waiting", "recovering", "unreachable")
@@ -77,7 +78,8 @@ class RouteSettings:
     mark_radius: float = 0.35  # m, the place marked blocked by a recovery
     mark_life_s: float = 60.0  # s
     max_recoveries: int = 3  # per target; then unreachable
-    backoff_m: float = 0.3  # m, at most, along the way the platform came
+    backoff_m: float = 0.3  # m, at least, along the way the platform came
+    backoff_max_m: float = 1.0  # m: farther back, if that is where the arm can turn clear (below)
     backoff_speed: float = 0.15  # m/s
     rotate_tol: float = 0.35  # rad: the recovery's rotation ends this close to the route direction
     rotate_max_s: float = 4.0  # s
@@ -128,6 +130,9 @@ class RouteFollower:
         self._trail: list[tuple[float, float]] = []  # recent positions, for backing off
         self._last_replan = -math.inf
         self.unreachable_reason = ""
+        # the circle the arm at home sweeps when the base turns on the spot (its wrist and gripper
+        # stand 0.5 m out, beyond the footprint): a recovery turns where the map leaves it clear
+        self.arm_sweep = arm_sweep_radius(scenario.robot.arm_home)
 
     # --- layers ------------------------------------------------------------------
     def _observe(self, t: float, pose, scan: dict) -> None:
@@ -380,13 +385,34 @@ class RouteFollower:
         self._recovery = {"phase": "back", "t0": t, "from": xy.copy(), "back_to": self._backoff_point(xy)}
 
     def _backoff_point(self, xy) -> np.ndarray | None:
-        """Where to back off to: the trail point backoff_m behind, if the map leaves room there."""
+        """Where to back off to: along the trail, the first point backoff_m or more behind where the
+        arm's sweep is clear of the map and the occupancy layer (up to backoff_max_m), else the one
+        backoff_m behind if the map leaves the footprint room there. The recovery turns on the spot
+        there: a turn with tall furniture within the arm's reach swung the forearm into it
+        (household-s2-0004)."""
+        fallback = None
         for px, py in reversed(self._trail[:-1]):
             p = np.array([px, py])
-            if np.linalg.norm(p - xy) >= self.s.backoff_m:
-                clear = float(map_clearance(self.scenario, np.array([p[0]]), np.array([p[1]]))[0])
-                return p if clear >= robot.FOOTPRINT_RADIUS + 0.05 else None
-        return None
+            d = float(np.linalg.norm(p - xy))
+            if d < self.s.backoff_m:
+                continue
+            if d > self.s.backoff_max_m:
+                break
+            clear = self._clearance(p)
+            if fallback is None:
+                fallback = p if clear >= robot.FOOTPRINT_RADIUS + 0.05 else None
+                if fallback is None:
+                    return None
+            if clear >= self.arm_sweep + ARM_SWEEP_MARGIN:
+                return p
+        return fallback
+
+    def _clearance(self, p) -> float:
+        """Distance from floor point p to the map and to the occupancy layer's points."""
+        clear = float(map_clearance(self.scenario, np.array([p[0]]), np.array([p[1]]))[0])
+        if len(self.seen):
+            clear = min(clear, float(np.linalg.norm(self.seen - p, axis=1).min()))
+        return clear
 
     def _recover(self, t: float, xy, th: float, direct: Guide) -> Guide:
         rec = self._recovery
@@ -395,7 +421,7 @@ class RouteFollower:
         if rec["phase"] == "back":
             back_to = rec["back_to"]
             if back_to is not None and np.linalg.norm(xy - rec["from"]) < np.linalg.norm(back_to - rec["from"]) - 0.02 \
-                    and t - rec["t0"] < 2.0 * self.s.backoff_m / self.s.backoff_speed:
+                    and t - rec["t0"] < 2.0 * float(np.linalg.norm(back_to - rec["from"])) / self.s.backoff_speed:
                 return direct._replace(motion=(-self.s.backoff_speed, 0.0), status="recovering")
             route = self._plan_any(t, xy)
             if route is None:
@@ -445,3 +471,17 @@ def guided_step(follower: RouteFollower | None, state, inputs, dt: float, settin
         guide = follower.update(t, (pose["x"], pose["y"], pose["theta"]), plan.get("platform_target"), inputs.scan,
                                 float(inputs.weights["w_mobile"]), state.yaw_out)
     return control_step(state, inputs, dt, settings, rng, guide=guide)
+
+
+def arm_sweep_radius(q_home) -> float:
+    """Radius [m] of the floor circle round the platform origin that the arm at ``q_home`` sweeps
+    when the base turns on the spot: the joint frames' farthest horizontal reach plus the largest
+    link radius (0.075 m) and a held object's (0.05 m at most). 0.59 m for the default home pose."""
+    mount = np.asarray(robot.ARM_MOUNT, dtype=float)
+    frames = kinematics.joint_frames(np.asarray(q_home, dtype=float))
+    reach = max(float(np.hypot(*(mount + T[:3, 3])[:2])) for T in frames)
+    return reach + LINK_RADIUS_MAX + HELD_RADIUS_MAX
+
+
+LINK_RADIUS_MAX = 0.075  # m, the elbow housing (docs/arm.md §4)
+HELD_RADIUS_MAX = 0.05  # m, the widest object the gripper takes

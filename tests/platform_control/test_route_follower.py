@@ -59,3 +59,23 @@ def test_a_free_straight_way_leaves_the_papers_target_direction():
     f = RouteFollower(load_scenario(DEFAULT_SCENARIO))
     g = f.update(0.0, (1.0, 3.0, 0.3), (3.12, 3.0), EMPTY_SCAN, 1.0, 0.0)
     assert g.psi_tar == 0.0 and g.d_tar == 3.12 - 1.0 and g.motion is None and not g.stop
+
+
+def test_a_recovery_backs_off_to_where_the_arm_can_turn_clear():
+    from services.platform_control import route as route_mod
+
+    f = RouteFollower(load_scenario(DEFAULT_SCENARIO), RouteSettings())
+    need = f.arm_sweep + route_mod.ARM_SWEEP_MARGIN
+    assert 0.55 < f.arm_sweep < 0.65  # the wrist and gripper at home stand 0.5 m out, beyond the 0.40 m footprint
+    # came in at 30 deg toward the wall y = 0, now 0.45 m from it: 0.3 m back the arm would still
+    # reach within its sweep of the wall; the recovery backs off farther, along the way it came
+    end = np.array([2.0, 0.45])
+    way = np.array([-math.cos(math.radians(30)), math.sin(math.radians(30))])
+    f._trail = [tuple(end + s * way) for s in np.arange(1.5, -0.001, -0.02)]
+    p = f._backoff_point(end)
+    assert p is not None and f._clearance(p) >= need and np.linalg.norm(p - end) > 0.35
+    assert np.linalg.norm(p - end) <= RouteSettings().backoff_max_m
+    # along the wall at 0.45 m there is no such point within reach: the old 0.3 m back-off
+    f._trail = [(2.0 - s, 0.45) for s in np.arange(1.5, -0.001, -0.02)]
+    p = f._backoff_point(np.array([2.0, 0.45]))
+    assert p is not None and abs(np.linalg.norm(p - [2.0, 0.45]) - 0.3) < 0.03
