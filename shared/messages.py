@@ -125,6 +125,8 @@ SCHEMAS: dict[str, dict[str, Field]] = {
         "visual_servo": F("bool"),
         "stop": F("bool", optional=True),
         "stop_reason": F("str", optional=True),
+        # the heading facing the object at the platform target (shared/dynamics/arrival.py)
+        "platform_heading": F("float", lo=-10.0, hi=10.0, optional=True, nullable=True),
         "task_name": F("str", optional=True, nullable=True),
         # one map per task: pick, picked, placed, failed, retries
         "tasks": F("any", optional=True),

@@ -79,6 +79,7 @@ NEIGHBOUR_CLEARANCE = 0.02  # m, and lifted until its base is this far over the 
 BASE_SHIFT_MAX = 0.05  # m, the largest correction of the set-down pose toward the held base's place (one tick)
 APPROACH_TIMEOUT_S = 120.0  # drive to the stand point and bring the tool to the pre-grasp
 TRANSPORT_TIMEOUT_S = 150.0  # retract, drive to the place stand point, bring the object over the place
+ARRIVED_W_MOBILE = 0.5  # the platform has arrived once the Mobile weight is below this
 ROUTE_TARGET_TOL = 0.02  # m: plan/route's target is the platform target of the plan (it comes one tick late)
 STALL_S = 20.0  # approach / transport: no progress this long is a stall (a person may block the way a while)
 PROGRESS_STEP = 0.02  # m, what counts as progress in STALL_S
@@ -120,6 +121,7 @@ class Observation(NamedTuple):
     q: np.ndarray | None = None
     # plan/route while it follows a route: (its target, the route's length left from the pose), or None
     route_left: tuple[np.ndarray, float] | None = None
+    w_mobile: float = 0.0  # the Mobile weight: the platform has arrived when it is off
 
 
 class Plan(NamedTuple):
@@ -378,6 +380,8 @@ class Mission:
             elif self._stalled(obs, self._stand, self._pregrasp):
                 self._retry(obs, f"approach: no progress toward the stand point and pre-grasp in {STALL_S:.0f} s", APPROACH_STALLED)
             return
+        if obs.w_mobile >= ARRIVED_W_MOBILE and self._since(obs.t) < APPROACH_TIMEOUT_S:
+            return  # the tool is there, the base still turns to face the object: the servo waits for it
         rec = self.records[self.task]
         if rec.t_arrived_s is None:
             rec.t_arrived_s = obs.t

@@ -18,6 +18,7 @@ import numpy as np
 from services.coordinator import params as run_params
 from services.coordinator.mission import Mission, Observation
 from shared import authority, keys, processes, robot
+from shared.dynamics import arrival
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.params import TopLevelParams
 from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, toplevel_competition
@@ -62,6 +63,7 @@ def _route_left(route: dict | None, pose: np.ndarray) -> tuple[np.ndarray, float
     return np.asarray(route["target"], dtype=float), left
 
 
+PICK_PHASES = ("approach", "servo", "reach", "close", "lift")  # the platform target is the pick's stand point
 OUTPUT_MAX_AGE_S = 0.3  # s (realtime): a commander whose output is older is taken for frozen
 
 
@@ -108,6 +110,7 @@ class Coordinator(Service):
         # every phase change (the last PHASE_CHANGES_KEPT): srv/coordinator/state carries them, so a watcher
         # misses none; a tuple replaced whole, as the Zenoh thread reads it while the loop appends
         self.phase_changes: tuple[dict, ...] = ()
+        self.arrival = arrival.Arrival()  # has the platform arrived at its target (Eq. 4-6 with the heading)
         self.phase_seq = 0
         self.outputs_seen: set[str] = set()  # command keys heard at least once (silence is then a fault)
 
@@ -145,8 +148,20 @@ class Coordinator(Service):
             "d_tar": float(d_tar),
         }
 
-    def _plan_message(self, plan, stop: bool, reason: str | None) -> dict:
+    def _facing(self, plan) -> float | None:
+        """At the pick's stand point (approach to lift): the heading that faces the object from it,
+        else None (the place is approached as in the paper: a turn there would swing the held object).
+        Kept after the approach so that platform control's heading attractor points the same way while
+        Mobile's weight decays: without it a base 2 cm from its stand point turned toward that point,
+        90 degrees, under the servo (household-s2-0002)."""
+        if plan.phase not in PICK_PHASES or plan.platform_target is None or plan.task is None:
+            return None
+        obj = self.scenario.object(self.scenario.tasks[plan.task].pick)
+        return arrival.facing_heading(plan.platform_target, obj.position[:2])
+
+    def _plan_message(self, plan, stop: bool, reason: str | None, heading: float | None = None) -> dict:
         return {
+            "platform_heading": None if stop else heading,
             "phase": plan.phase,
             "task": plan.task,
             "task_name": None if plan.task is None else self.scenario.tasks[plan.task].pick,
@@ -199,13 +214,19 @@ class Coordinator(Service):
             unreachable_target=_unreachable_target(ctx.inputs[keys.ROUTE] if ctx.fresh(keys.ROUTE) else None),
             q=np.asarray(q, dtype=float),
             route_left=_route_left(ctx.inputs[keys.ROUTE] if ctx.fresh(keys.ROUTE) else None, pose),
+            w_mobile=float(self.w[MOBILE]),
         )
         plan = self.mission.update(obs)
         self.last_plan = plan
         self._log_transitions()
+        heading = self._facing(plan)
         if plan.target_present and plan.platform_target is not None:
             d_tar = float(np.linalg.norm(pose[:2] - plan.platform_target))
-            alpha, gamma = toplevel_competition(d_tar, q, self.q_home, self.params)
+            # Eq. 4-6 with the heading in the pick's approach: the platform has not arrived until
+            # it faces the object, and the arm stays at home while it turns (shared/dynamics/arrival.py)
+            arrived = self.arrival.update(plan.platform_target, d_tar)
+            d_upper = arrival.approach_distance(d_tar, float(pose[2]), heading if plan.phase == "approach" else None, arrived)
+            alpha, gamma = toplevel_competition(d_upper, q, self.q_home, self.params)
         else:
             d_tar = 0.0
             _, gamma = toplevel_competition(0.0, q, self.q_home, self.params)
@@ -219,7 +240,7 @@ class Coordinator(Service):
         self.last_weights = self._weights_message(alpha, gamma, d_tar)
         return {
             keys.WEIGHTS: self.last_weights,
-            keys.PLAN: self._plan_message(plan, False, None),
+            keys.PLAN: self._plan_message(plan, False, None, heading),
             keys.CMD_GRIPPER: {"close": bool(plan.gripper_close)},
             keys.telemetry(processes.COORDINATOR, "mission"): {
                 "phase": plan.phase,

@@ -33,6 +33,7 @@ from shared import keys, robot
 from shared.dynamics import (
     PlatformParams,
     PlatformState,
+    arrival,
     fuse_platform_motion,
     initial_platform_state,
     mobile_scale,
@@ -68,6 +69,7 @@ class ControlState(NamedTuple):
     v_out: float
     yaw_out: float
     blind: np.ndarray
+    turning: bool = False  # turning in place to face the object at the target (shared/dynamics/arrival.py)
 
 
 def initial_state() -> ControlState:
@@ -206,8 +208,11 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     tx, ty = (float(c) for c in np.asarray(inputs.plan["platform_target"], dtype=float))
     d_tar = math.hypot(tx - x, ty - y)
     psi_tar = math.atan2(ty - y, tx - x)
+    d_final = d_tar
     if guide is not None:
         psi_tar, d_tar = guide.psi_tar, guide.d_tar
+    # Eq. 13-14 on arrival: turn in place to face the object (the arm is in front), shared/dynamics/arrival.py
+    psi_tar, turn = arrival.arrival_target(psi_tar, d_final, inputs.plan.get("platform_heading"), state.turning)
     try:
         # speckles (dust, reflections, mixed pixels) are no obstacles, and must not be remembered as one
         ranges = despeckle(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))
@@ -221,6 +226,9 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     v_des, yaw_des = fuse_platform_motion(w_mobile, res.v, res.phi_dot)  # Eq. 1
     if guide is not None and guide.motion is not None:
         v_des, yaw_des = fuse_platform_motion(w_mobile, *guide.motion)  # a recovery: back off, rotate
+    elif turn:
+        # at the stand point: Eq. 13 alone, in place (a round base turning on the spot meets nothing)
+        v_des, yaw_des = fuse_platform_motion(w_mobile, 0.0, arrival.turn_rate(theta, psi_tar, s.params))
     r_obs = robot.FOOTPRINT_RADIUS + obs.d
     seen = np.column_stack([r_obs * np.cos(obs.bearing), r_obs * np.sin(obs.bearing)])  # platform frame
     blind, memory = update_blind_memory(state.blind, seen, (x, y, theta), dt, s)
@@ -244,5 +252,6 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     dyn = res.state if guide is None or guide.motion is None else PlatformState(max(0.0, v_out), res.state.w)
     if guide is not None:
         telemetry["route_status"] = guide.status
-    return TickResult(ControlState(dyn, v_out, yaw_out, memory), {"u_left": u_left, "u_right": u_right},
+    telemetry["turning"] = turn
+    return TickResult(ControlState(dyn, v_out, yaw_out, memory, turn), {"u_left": u_left, "u_right": u_right},
                       telemetry, "run")

@@ -353,3 +353,13 @@ def test_an_object_too_short_for_a_side_grasp_fails_at_once_as_no_grasp(scenario
     tall = dataclasses.replace(scenario.objects[0], height=0.08)  # 6 cm up: the lowest side grasp
     assert Mission(dataclasses.replace(scenario, objects=(tall, *scenario.objects[1:]))).update(
         obs(0.0, np.eye(4), pose=tuple(scenario.robot.start))).phase == "approach"
+
+
+def test_the_servo_waits_until_the_platform_has_arrived(scenario):
+    """The tool at the pre-grasp while Mobile is still on (the base turning to face the object):
+    the servo starts only once Mobile is off (docs/platform_control.md, "Arrival")."""
+    mis = Mission(scenario)
+    pre = mis.update(obs(0.0, np.eye(4))).tool_target
+    moving = obs(1.0, pre, visible=True)._replace(w_mobile=0.9)
+    assert mis.update(moving).phase == "approach"
+    assert mis.update(moving._replace(t=1.05, w_mobile=0.2)).phase == "servo"

@@ -197,3 +197,33 @@ def test_a_single_beam_speckle_is_no_obstacle_but_two_beams_are():
     out = despeckle(ranges, 8.0)
     assert out[40] == 8.0 and out[119] == 8.0
     assert np.all(np.delete(out, [40, 119]) == np.delete(ranges, [40, 119]))
+
+
+def test_at_its_stand_point_the_platform_turns_in_place_to_face_the_object():
+    """shared/dynamics/arrival.py: within 0.1 m of its target with plan.platform_heading, Eq. 13 alone
+    turns the base on the spot (no speed), here from facing +x to facing -y, behind it on the right.
+    A wall 0.3 m ahead does not push it (the obstacle term is off while turning in place)."""
+    ranges = np.full(181, 8.0)
+    ranges[80:101] = 0.3  # something right in front
+    goal = -math.pi / 2 - 0.3
+    state, theta, out = initial_state(), 0.0, []
+    for _ in range(200):  # the base turns as commanded (the pose follows the command)
+        inp = inputs(target=(0.05, 0.0), ranges=ranges, pose=(0.0, 0.0, theta))
+        inp.plan["platform_heading"] = goal
+        r = control_step(state, inp, DT, S, np.random.default_rng(0))
+        state, theta = r.state, theta + motion(r)[0] * DT
+        out.append(r)
+    assert all(r.telemetry["turning"] for r in out)
+    assert max(abs(motion(r)[1]) for r in out) < 1e-9  # never a forward or backward metre
+    assert theta == pytest.approx(goal, abs=0.03)  # the shorter way round, and no overshoot past it
+    assert min(math.degrees(theta) for theta in np.cumsum([motion(r)[0] * DT for r in out])) > math.degrees(goal) - 2
+    assert abs(motion(out[-1])[0]) < 0.02  # and it stops turning there
+
+
+def test_far_from_its_target_the_heading_changes_nothing():
+    plain = drive(initial_state(), inputs(target=(3.0, 1.0)), 40)[1]
+    inp = inputs(target=(3.0, 1.0))
+    inp.plan["platform_heading"] = 2.0
+    with_heading = drive(initial_state(), inp, 40)[1]
+    assert [r.wheels for r in plain] == [r.wheels for r in with_heading]
+    assert not any(r.telemetry["turning"] for r in with_heading)
