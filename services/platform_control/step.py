@@ -212,7 +212,7 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     if guide is not None:
         psi_tar, d_tar = guide.psi_tar, guide.d_tar
     # Eq. 13-14 on arrival: turn in place to face the object (the arm is in front), shared/dynamics/arrival.py
-    psi_tar, turn = arrival.arrival_target(psi_tar, d_final, inputs.plan.get("platform_heading"), state.turning)
+    psi_tar, turn = arrival.arrival_target(psi_tar, d_final, inputs.plan.get("platform_heading"), state.turning, theta)
     try:
         # speckles (dust, reflections, mixed pixels) are no obstacles, and must not be remembered as one
         ranges = despeckle(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))

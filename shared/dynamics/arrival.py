@@ -81,17 +81,22 @@ class Arrival:
         return self.target is not None
 
 
-def arrival_target(psi_tar: float, d_final: float, heading: float | None, turning: bool,
-                   radius: float = TURN_RADIUS, leave: float = TURN_LEAVE_RADIUS) -> tuple[float, bool]:
+def arrival_target(psi_tar: float, d_final: float, heading: float | None, turning: bool, theta: float = 0.0,
+                   radius: float = TURN_RADIUS, leave: float = TURN_LEAVE_RADIUS,
+                   tol: float = HEADING_TOL) -> tuple[float, bool]:
     """Eq. 13's ψ_tar for the platform dynamics and whether to turn in place now.
 
-    Turning starts within ``radius`` of the final target (``d_final``) when there is a facing
-    heading, and lasts (``turning``: the last tick's answer) until the platform is ``leave`` off it
-    or the heading is gone; meanwhile ψ_tar is the heading."""
+    Within ``radius`` of the final target (``d_final``), with a facing heading, ψ_tar is the heading
+    (the direction to a point a few centimetres away means nothing). The platform turns in place
+    while it is more than ``tol`` off the heading (and keeps turning, ``turning``: the last tick's
+    answer, down to tol/2 and out to ``leave`` from the target); facing within tol, Eq. 13–14 run as
+    in the paper, so a base that arrives facing the object stops as it did before."""
     if heading is None or not math.isfinite(heading):
         return psi_tar, False
-    turn = d_final < (leave if turning else radius)
-    return (wrap(heading), True) if turn else (psi_tar, False)
+    if d_final >= (leave if turning else radius):
+        return psi_tar, False
+    error = abs(wrap(heading - theta))
+    return wrap(heading), error > (0.5 * tol if turning else tol)
 
 
 def turn_rate(phi: float, heading: float, p) -> float:

@@ -54,6 +54,11 @@ def test_turning_in_place_has_the_same_hysteresis():
     assert arrival.arrival_target(0.3, 0.2, 1.0, turning=True) == (pytest.approx(1.0), True)
     assert arrival.arrival_target(0.3, 0.2, 1.0, turning=False) == (0.3, False)
     assert arrival.arrival_target(0.3, 0.08, None, turning=True) == (0.3, False)
+    # facing within the tolerance: the heading is the target direction, and no turn in place (the paper's arrival)
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=False, theta=0.95) == (pytest.approx(1.0), False)
+    # turning goes on down to half the tolerance
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.93) == (pytest.approx(1.0), True)
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.96) == (pytest.approx(1.0), False)
 
 
 def test_turn_rate_is_eq13_within_the_yaw_limit():
