@@ -21,7 +21,7 @@ from shared import authority, keys, processes, robot
 from shared.dynamics import arrival
 from shared.dynamics.competitive import integrate_competition
 from shared.dynamics.params import TopLevelParams
-from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, toplevel_competition
+from shared.dynamics.toplevel import ACQUISITION, MOBILE, RETRACT, hold_mobile_until_retract, toplevel_competition
 from shared.kinematics import tool_pose
 from shared.runtime import Input, Service, StepContext
 
@@ -227,6 +227,7 @@ class Coordinator(Service):
             arrived = self.arrival.update(plan.platform_target, d_tar)
             d_upper = arrival.approach_distance(d_tar, float(pose[2]), heading if plan.phase == "approach" else None, arrived)
             alpha, gamma = toplevel_competition(d_upper, q, self.q_home, self.params)
+            alpha = hold_mobile_until_retract(alpha, gamma, self.w, self.params)
         else:
             d_tar = 0.0
             _, gamma = toplevel_competition(0.0, q, self.q_home, self.params)

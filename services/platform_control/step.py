@@ -212,7 +212,8 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     if guide is not None:
         psi_tar, d_tar = guide.psi_tar, guide.d_tar
     # Eq. 13-14 on arrival: turn in place to face the object (the arm is in front), shared/dynamics/arrival.py
-    psi_tar, turn = arrival.arrival_target(psi_tar, d_final, inputs.plan.get("platform_heading"), state.turning, theta)
+    psi_tar, arriving = arrival.arrival_target(psi_tar, d_final, inputs.plan.get("platform_heading"), state.turning, theta)
+    turn = arriving == "turn"
     try:
         # speckles (dust, reflections, mixed pixels) are no obstacles, and must not be remembered as one
         ranges = despeckle(np.asarray(scan["ranges"], dtype=float), float(scan["range_max"]))
@@ -226,9 +227,14 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     v_des, yaw_des = fuse_platform_motion(w_mobile, res.v, res.phi_dot)  # Eq. 1
     if guide is not None and guide.motion is not None:
         v_des, yaw_des = fuse_platform_motion(w_mobile, *guide.motion)  # a recovery: back off, rotate
-    elif turn:
-        # at the stand point: Eq. 13 alone, in place (a round base turning on the spot meets nothing)
-        v_des, yaw_des = fuse_platform_motion(w_mobile, 0.0, arrival.turn_rate(theta, psi_tar, s.params))
+    elif arriving != "none":
+        # at the stand point: Eq. 13 alone toward the facing heading, in place while far off it
+        # (a round base turning on the spot meets nothing)
+        # facing it, the paper's speed only as far as it brings the base toward its point (the
+        # projection: a base that drove along the heading past a point beside it left the zone,
+        # turned back toward the point, and went round again)
+        v_face = 0.0 if turn else max(0.0, res.v * math.cos(math.atan2(ty - y, tx - x) - theta))
+        v_des, yaw_des = fuse_platform_motion(w_mobile, v_face, arrival.turn_rate(theta, psi_tar, s.params))
     r_obs = robot.FOOTPRINT_RADIUS + obs.d
     seen = np.column_stack([r_obs * np.cos(obs.bearing), r_obs * np.sin(obs.bearing)])  # platform frame
     blind, memory = update_blind_memory(state.blind, seen, (x, y, theta), dt, s)

@@ -12,8 +12,8 @@ when the heading is right:
 
 * **Eq. 4–6 with the heading.** On the way the distance of the upper level is d_tar, as in the
   paper. Once the platform has arrived (within 0.1 m, the Mobile threshold, and not pushed 0.25 m
-  off since) it is max(d_tar, ρ_ψ · (|Δψ| − ψ_tol)), Δψ the heading error to the object: the
-  platform has not arrived until it also faces the object. With ρ_ψ = 2 m/rad and ψ_tol = 0.1 rad
+  off since) it is ρ_ψ · max(0, |Δψ| − ψ_tol), Δψ the heading error to the object: the
+  platform has not arrived until it also faces the object, and then it has. With ρ_ψ = 2 m/rad and ψ_tol = 0.1 rad
   Mobile stays on until |Δψ| < 8.6° and the arm stays retracted (Retract over Acquisition, Eq. 5–6)
   until |Δψ| < 23°: the base turns with the arm at home, never with the arm out (the first try of
   this, which turned Mobile back on in later phases and at the place, swung a held object into the
@@ -57,12 +57,14 @@ def facing_heading(stand_xy, tool_xy) -> float | None:
 
 def approach_distance(d_tar: float, theta: float, heading: float | None, arrived: bool,
                       weight: float = HEADING_WEIGHT, tol: float = HEADING_TOL) -> float:
-    """The distance of Eq. 4–6 in the pick's approach: d_tar on the way; once ``arrived`` (see
-    ``Arrival``) and with a facing heading, max(d_tar, weight · (|Δψ| − tol)): the heading error
-    keeps Mobile on and the arm at home until the platform faces the object."""
+    """The distance of Eq. 4–6 in the pick's approach: d_tar on the way; once ``arrived`` (within
+    0.1 m, see ``Arrival``) and with a facing heading, weight · max(0, |Δψ| − tol): the heading error
+    keeps Mobile on and the arm at home until the platform faces the object, and then the platform
+    has arrived (a base that stopped turning 9.9 cm from its stand point would otherwise hold
+    Eq. 4 at its threshold, and Mobile would take seconds to let go)."""
     if not arrived or heading is None or not math.isfinite(heading):
         return d_tar
-    return max(d_tar, weight * max(0.0, abs(wrap(theta - heading)) - tol))
+    return weight * max(0.0, abs(wrap(theta - heading)) - tol)
 
 
 class Arrival:
@@ -83,20 +85,22 @@ class Arrival:
 
 def arrival_target(psi_tar: float, d_final: float, heading: float | None, turning: bool, theta: float = 0.0,
                    radius: float = TURN_RADIUS, leave: float = TURN_LEAVE_RADIUS,
-                   tol: float = HEADING_TOL) -> tuple[float, bool]:
-    """Eq. 13's ψ_tar for the platform dynamics and whether to turn in place now.
+                   tol: float = HEADING_TOL) -> tuple[float, str]:
+    """Eq. 13's ψ_tar for the platform dynamics and the arrival mode: "none" (the paper's dynamics),
+    "face" or "turn".
 
     Within ``radius`` of the final target (``d_final``), with a facing heading, ψ_tar is the heading
-    (the direction to a point a few centimetres away means nothing). The platform turns in place
-    while it is more than ``tol`` off the heading (and keeps turning, ``turning``: the last tick's
-    answer, down to tol/2 and out to ``leave`` from the target); facing within tol, Eq. 13–14 run as
-    in the paper, so a base that arrives facing the object stops as it did before."""
+    (the direction to a point a few centimetres away means nothing) and the yaw is Eq. 13's attractor
+    alone, without the obstacle term: the table the base is to face would otherwise push the heading
+    off it, and the base swung ±1 rad at its stand point. "turn": more than ``tol`` off the heading
+    (and, once turning, ``turning``, down to tol/2 and out to ``leave``), the base turns in place;
+    "face": within it, the paper's speed is kept, so a base that arrives facing stops as before."""
     if heading is None or not math.isfinite(heading):
-        return psi_tar, False
+        return psi_tar, "none"
     if d_final >= (leave if turning else radius):
-        return psi_tar, False
+        return psi_tar, "none"
     error = abs(wrap(heading - theta))
-    return wrap(heading), error > (0.5 * tol if turning else tol)
+    return wrap(heading), ("turn" if error > (0.5 * tol if turning else tol) else "face")
 
 
 def turn_rate(phi: float, heading: float, p) -> float:

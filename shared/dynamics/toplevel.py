@@ -59,6 +59,28 @@ def toplevel_competition(d_tar: float, q_cur, q_home, p: TopLevelParams) -> TopL
     return TopLevelCompetition(alpha, gamma)
 
 
+RETRACT_ESTABLISHED = 0.8  # w_retract from which Eq. 7's inhibition holds Mobile off by itself
+
+
+def hold_mobile_until_retract(alpha, gamma, w, p: TopLevelParams) -> np.ndarray:
+    """Eq. 4's advantage held at its value at the target while Retract is still rising.
+
+    Eq. 7 makes Retract inhibit Mobile while the arm is away from home, by γ w_retract²: it acts
+    only once Retract's weight has grown. When a new far target makes both rise at once (the
+    transport after a grasp, the next task after a place), both start from the noise level and the
+    one that happens to start larger wins the race: Mobile reached 0.9 before Retract reached 0.3,
+    and the base drove off with the arm out over the table. So, while Retract is to rise (its
+    advantage positive), the arm is away from home (γ over half its scale) and w_retract is under
+    RETRACT_ESTABLISHED, Mobile's advantage is that at the target (negative); then Eq. 7 goes on
+    as in the paper. Returns the advantages (3,), changed or not.
+    """
+    alpha = np.array(alpha, dtype=float)
+    away = gamma[RETRACT, MOBILE] > 0.5 * p.gamma_retract_scale
+    if alpha[RETRACT] > 0.0 and away and abs(float(w[RETRACT])) < RETRACT_ESTABLISHED:
+        alpha[MOBILE] = mobile_advantage(0.0, p)
+    return alpha
+
+
 def mobile_scale(w_mobile: float) -> float:
     """Eq. 1's factor: |w_mobile| clipped to 1 (the sign of w carries no meaning)."""
     return min(1.0, abs(w_mobile))

@@ -22,7 +22,7 @@ def test_eq4_to_6_distance_is_the_paper_s_on_the_way_and_counts_the_heading_erro
 
     assert arrival.approach_distance(0.5, 0.0, 2.0, arrived=False) == 0.5
     assert arrival.approach_distance(0.05, 0.0, None, arrived=True) == 0.05  # no heading: the paper
-    assert arrival.approach_distance(0.05, 0.0, 0.05, arrived=True) == 0.05  # facing: the paper
+    assert arrival.approach_distance(0.05, 0.0, 0.05, arrived=True) == 0.0  # arrived and facing: arrived
     assert arrival.approach_distance(0.05, 0.0, math.pi / 2, arrived=True) == pytest.approx(2.0 * (math.pi / 2 - 0.1))
     # the shorter way round: 350 deg vs 10 deg is 20 deg apart
     assert arrival.approach_distance(0.0, math.radians(350), math.radians(10), arrived=True) == pytest.approx(
@@ -49,16 +49,16 @@ def test_arrival_latches_within_the_radius_and_lets_go_when_pushed_off_or_the_ta
 
 
 def test_turning_in_place_has_the_same_hysteresis():
-    assert arrival.arrival_target(0.3, 0.5, 1.0, turning=False) == (0.3, False)
-    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=False) == (pytest.approx(1.0), True)
-    assert arrival.arrival_target(0.3, 0.2, 1.0, turning=True) == (pytest.approx(1.0), True)
-    assert arrival.arrival_target(0.3, 0.2, 1.0, turning=False) == (0.3, False)
-    assert arrival.arrival_target(0.3, 0.08, None, turning=True) == (0.3, False)
+    assert arrival.arrival_target(0.3, 0.5, 1.0, turning=False) == (0.3, "none")
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=False) == (pytest.approx(1.0), "turn")
+    assert arrival.arrival_target(0.3, 0.2, 1.0, turning=True) == (pytest.approx(1.0), "turn")
+    assert arrival.arrival_target(0.3, 0.2, 1.0, turning=False) == (0.3, "none")
+    assert arrival.arrival_target(0.3, 0.08, None, turning=True) == (0.3, "none")
     # facing within the tolerance: the heading is the target direction, and no turn in place (the paper's arrival)
-    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=False, theta=0.95) == (pytest.approx(1.0), False)
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=False, theta=0.95) == (pytest.approx(1.0), "face")
     # turning goes on down to half the tolerance
-    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.93) == (pytest.approx(1.0), True)
-    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.96) == (pytest.approx(1.0), False)
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.93) == (pytest.approx(1.0), "turn")
+    assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.96) == (pytest.approx(1.0), "face")
 
 
 def test_turn_rate_is_eq13_within_the_yaw_limit():
@@ -66,3 +66,4 @@ def test_turn_rate_is_eq13_within_the_yaw_limit():
     assert arrival.turn_rate(0.0, 0.1, p) == pytest.approx(p.lambda_tar_phi * math.sin(0.1))
     assert abs(arrival.turn_rate(0.0, math.pi / 2, p)) <= p.yaw_rate_max
     assert arrival.turn_rate(0.2, 0.2, p) == 0.0
+

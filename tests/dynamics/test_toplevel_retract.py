@@ -119,3 +119,25 @@ def test_retract_converges_and_never_exceeds_qd_max(q0, lam, qd_max):
         assert np.linalg.norm(qd) <= qd_max * (1 + 1e-12)
         q = q + dt * qd
     assert np.linalg.norm(HOME - q) < 1e-3 * max(1.0, start)
+
+
+def test_mobile_is_held_until_retract_has_risen_while_the_arm_is_away():
+    import numpy as np
+
+    from shared.dynamics.params import TopLevelParams
+    from shared.dynamics.toplevel import MOBILE, RETRACT, hold_mobile_until_retract, toplevel_competition
+
+    p = TopLevelParams()
+    home = np.zeros(7)
+    out = home + 0.8  # the arm out over the table
+    far = toplevel_competition(3.0, out, home, p)  # a new far target: Mobile and Retract both to rise
+    held = hold_mobile_until_retract(far.alpha, far.gamma, np.array([0.02, 0.9, 0.01]), p)
+    assert far.alpha[MOBILE] > 0.9 and held[MOBILE] < 0.0 and held[RETRACT] == far.alpha[RETRACT]
+    # Retract established: Eq. 7 holds Mobile by itself, nothing is changed
+    assert np.array_equal(hold_mobile_until_retract(far.alpha, far.gamma, np.array([0.02, 0.1, 0.85]), p), far.alpha)
+    # the arm at home (the mission's start): Mobile and Retract together, as in the paper
+    start = toplevel_competition(3.0, home, home, p)
+    assert np.array_equal(hold_mobile_until_retract(start.alpha, start.gamma, np.array([0.02, 0.02, 0.02]), p), start.alpha)
+    # near the target (acquiring, Retract's advantage negative): the paper's approach, not held
+    near = toplevel_competition(0.4, out, home, p)
+    assert np.array_equal(hold_mobile_until_retract(near.alpha, near.gamma, np.array([0.9, 0.9, 0.01]), p), near.alpha)
