@@ -187,6 +187,7 @@ class Mission:
     _held_offset: np.ndarray | None = None  # (4,) the held base in the tool frame, measured at the grasp
     _started: bool = False
     _settle_ref: tuple[float, np.ndarray] | None = None
+    _base_ref: tuple[float, np.ndarray] | None = None  # (time, pose) the base last moved from
     # stand points by the length of the way there over the route planner's map (False: by the
     # straight line, as before the route layer)
     stand_by_travel: bool = True
