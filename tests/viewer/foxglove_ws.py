@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 import websockets
+import websockets.exceptions
 
 SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")  # the old and the new name of protocol v1
 MESSAGE_DATA = 0x01
