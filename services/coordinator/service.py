@@ -64,6 +64,8 @@ def _route_left(route: dict | None, pose: np.ndarray) -> tuple[np.ndarray, float
 
 
 PICK_PHASES = ("approach", "servo", "reach", "close", "lift")  # the platform target is the pick's stand point
+# the arm works at the stand point: once the platform has arrived, Mobile stays off
+WORKING_PHASES = ("servo", "reach", "close", "lift", "lower", "release", "withdraw")
 OUTPUT_MAX_AGE_S = 0.3  # s (realtime): a commander whose output is older is taken for frozen
 
 
@@ -225,7 +227,17 @@ class Coordinator(Service):
             # Eq. 4-6 with the heading in the pick's approach: the platform has not arrived until
             # it faces the object, and the arm stays at home while it turns (shared/dynamics/arrival.py)
             arrived = self.arrival.update(plan.platform_target, d_tar)
-            d_upper = arrival.approach_distance(d_tar, float(pose[2]), heading if plan.phase == "approach" else None, arrived)
+            if plan.phase == "approach":
+                d_upper = arrival.approach_distance(d_tar, float(pose[2]), heading, arrived)
+            elif arrived and plan.phase in WORKING_PHASES:
+                # arrived is arrived: Mobile stays off while the arm works at the stand point, even if
+                # the base is nudged past the 0.1 m threshold (a base that stopped at 9.9 cm drifted
+                # over it in `reach`, Mobile came back on and turned the base 70 degrees under the
+                # arm: household-table's can, "reach time-out, 20.9 cm short"); pushed 0.25 m off, the
+                # latch lets go and the paper's Eq. 4 brings it back
+                d_upper = 0.0
+            else:
+                d_upper = d_tar
             alpha, gamma = toplevel_competition(d_upper, q, self.q_home, self.params)
             alpha = hold_mobile_until_retract(alpha, gamma, self.w, self.params)
         else:
