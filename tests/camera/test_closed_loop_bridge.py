@@ -95,7 +95,11 @@ def test_servo_converges_on_frames_from_the_camera_bridge(bus, launch, tmp_path)
         with driver.lock:
             seen = [m["visible"] for t, m in sorted(driver.markers.items())[-20:]]
         assert all(seen), seen  # the marker seen through the bridge, tick after tick
-        assert health_in_run.get("frames_published", 0) > 30, health_in_run
+        # frames through the bridge, as the bus delivered them (the 1 Hz health report lags up to a
+        # second behind a loop that runs at 50 Hz on a quiet machine: it said 27 of them)
+        with driver.lock:
+            frames = len(driver.frame_ticks)
+        assert frames > 30 and health_in_run.get("frames_published", 0) > 0, (frames, health_in_run)
         assert health_in_run["stalled"] == 0 and health_in_run["bad_frames"] == 0, health_in_run
         # The camera freezes (the same image again every tick): stalled, nothing stale, marker unseen.
         emulator.inject("freeze")
