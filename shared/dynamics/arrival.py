@@ -19,7 +19,8 @@ when the heading is right:
   this, which turned Mobile back on in later phases and at the place, swung a held object into the
   place surface).
 * **Eq. 13–14 on arrival.** Within ``radius`` of the target (the Mobile threshold) ψ_tar is the
-  facing heading and the platform turns in place by Eq. 13 alone (λ_tar^φ sin(ψ − φ)), with no
+  facing heading and the platform turns in place by Eq. 13's attractor alone (λ_tar^φ (ψ − φ), its
+  slope at the heading without the repellor at 180°, ``turn_rate``), with no
   speed and no obstacle term: a round base turning on the spot meets nothing (stand points keep
   the arm's sweep clear, ``STAND_CLEARANCE``), and the table it is to face would otherwise repel
   it. It keeps turning until it faces the object or is pushed 0.25 m off (a hysteresis: switching
@@ -104,7 +105,9 @@ def arrival_target(psi_tar: float, d_final: float, heading: float | None, turnin
 
 
 def turn_rate(phi: float, heading: float, p) -> float:
-    """The yaw rate [rad/s] of turning in place: Eq. 13's attractor, λ_tar^φ sin(heading − φ), within
-    the platform's yaw-rate limit (``p``: PlatformParams)."""
-    rate = p.lambda_tar_phi * math.sin(heading - phi)
+    """The yaw rate [rad/s] of turning in place: λ_tar^φ · (heading − φ) wrapped to [−π, π), within the
+    platform's yaw-rate limit (``p``: PlatformParams). Eq. 13's attractor λ_tar^φ sin(heading − φ)
+    has the same slope at the heading, but its repellor at 180°: a base that arrived facing almost
+    exactly away from the object would start turning at λ_tar^φ sin(ε), next to nothing."""
+    rate = p.lambda_tar_phi * wrap(heading - phi)
     return max(-p.yaw_rate_max, min(p.yaw_rate_max, rate))

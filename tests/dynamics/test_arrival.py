@@ -61,9 +61,11 @@ def test_turning_in_place_has_the_same_hysteresis():
     assert arrival.arrival_target(0.3, 0.08, 1.0, turning=True, theta=0.96) == (pytest.approx(1.0), "face")
 
 
-def test_turn_rate_is_eq13_within_the_yaw_limit():
+def test_turn_rate_is_eq13_near_the_heading_within_the_yaw_limit_and_turns_from_behind():
     p = PlatformParams()
-    assert arrival.turn_rate(0.0, 0.1, p) == pytest.approx(p.lambda_tar_phi * math.sin(0.1))
+    assert arrival.turn_rate(0.0, 0.1, p) == pytest.approx(p.lambda_tar_phi * math.sin(0.1), rel=2e-3)
     assert abs(arrival.turn_rate(0.0, math.pi / 2, p)) <= p.yaw_rate_max
     assert arrival.turn_rate(0.2, 0.2, p) == 0.0
-
+    # facing almost exactly away: Eq. 13's sin would give 0.06 rad/s here; this turns at the limit
+    assert arrival.turn_rate(0.0, 3.1, p) == pytest.approx(min(p.yaw_rate_max, p.lambda_tar_phi * 3.1))
+    assert arrival.turn_rate(0.0, -3.1, p) == pytest.approx(-min(p.yaw_rate_max, p.lambda_tar_phi * 3.1))
