@@ -207,7 +207,7 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
     x, y, theta = float(pose["x"]), float(pose["y"]), float(pose["theta"])
     tx, ty = (float(c) for c in np.asarray(inputs.plan["platform_target"], dtype=float))
     d_tar = math.hypot(tx - x, ty - y)
-    psi_tar = math.atan2(ty - y, tx - x)
+    psi_tar = psi_point = math.atan2(ty - y, tx - x)  # the direction to the target point itself
     d_final = d_tar
     if guide is not None:
         psi_tar, d_tar = guide.psi_tar, guide.d_tar
@@ -233,7 +233,7 @@ def control_step(state: ControlState, inputs: TickInputs, dt: float, s: ControlS
         # facing it, the paper's speed only as far as it brings the base toward its point (the
         # projection: a base that drove along the heading past a point beside it left the zone,
         # turned back toward the point, and went round again)
-        v_face = 0.0 if turn else max(0.0, res.v * math.cos(math.atan2(ty - y, tx - x) - theta))
+        v_face = 0.0 if turn else max(0.0, res.v * math.cos(psi_point - theta))
         v_des, yaw_des = fuse_platform_motion(w_mobile, v_face, arrival.turn_rate(theta, psi_tar, s.params))
     r_obs = robot.FOOTPRINT_RADIUS + obs.d
     seen = np.column_stack([r_obs * np.cos(obs.bearing), r_obs * np.sin(obs.bearing)])  # platform frame

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import math
 
+from shared.geometry import wrap_angle
+
 HEADING_WEIGHT = 2.0  # m/rad, ρ_ψ: the arm acquires (d < 0.6 m, Eq. 5) only within 23° of facing
 HEADING_TOL = 0.1  # rad, ψ_tol: Mobile (d < 0.1 m, Eq. 4) lets go within 8.6° of facing
 TURN_RADIUS = 0.10  # m: inside this of its target the platform turns in place to face (d_threshold_mobile)
@@ -41,8 +43,8 @@ MIN_FACING_DISTANCE = 0.2  # m: a tool target nearer the stand point than this g
 
 
 def wrap(angle: float) -> float:
-    """Angle in [-π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    """Angle in [-π, π), as a float (``shared.geometry.wrap_angle``)."""
+    return float(wrap_angle(angle))
 
 
 def facing_heading(stand_xy, tool_xy) -> float | None:
